@@ -1,0 +1,198 @@
+"""The paper's metrics (§VII, Table III) and a few beyond it, as small pure functions.
+
+Every function takes per-step arrays of one episode, indexed k = 0 .. N-1, where
+step k is the state *after* the k-th action (what the env returns from ``step``).
+
+Units and normalisation (DESIGN §9):
+
+- ``u`` is the applied command in SI units, the paper's ``u_k = [p̈, ψ̈]``: world
+  acceleration of the centre in m/s² (x, y, z) and yaw acceleration in rad/s²
+  (``info["accel_cmd"]``: the clipped action times ``config.accel_limits``).
+- The paper prints c_e and c_s as sums over the episode, yet its values are near 1
+  for 1000-step episodes, so it must have normalised by N. We report per-step means:
+  ``c_e = 1/N Σ ||u_k||²`` and ``c_s = 1/N Σ ||Δu_k||₁`` with ``Δu_k = u_k − u_{k−1}``
+  and ``u_{−1} = 0`` (paper Table II: inputs start at zero).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _as_2d(name: str, x, width: int | None = None) -> np.ndarray:
+    """Validate a (N, d) float array: finite, non-empty, optional fixed width."""
+    a = np.asarray(x, dtype=float)
+    if a.ndim != 2 or a.shape[0] == 0 or (width is not None and a.shape[1] != width):
+        want = f"(N, {width})" if width is not None else "(N, d)"
+        raise ValueError(f"{name} must have shape {want} with N >= 1, got {a.shape}")
+    return a
+
+
+def _as_1d(name: str, x) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.ndim != 1 or a.shape[0] == 0:
+        raise ValueError(f"{name} must have shape (N,) with N >= 1, got {a.shape}")
+    return a
+
+
+# ---- Case I: the safe sphere -------------------------------------------------------------
+def sphere_excursion_m(pos_m, center_m, radius_m: float) -> np.ndarray:
+    """Signed distance outside the sphere per step: ||p_k − c_k|| − r (≤ 0 inside).
+
+    :param pos_m: (N, 3) vehicle centre, m.
+    :param center_m: (N, 3) sphere centre at the same steps, m.
+    :param radius_m: sphere radius, m, > 0.
+    """
+    p = _as_2d("pos_m", pos_m, 3)
+    c = _as_2d("center_m", center_m, 3)
+    if c.shape != p.shape:
+        raise ValueError(f"center_m shape {c.shape} must match pos_m shape {p.shape}")
+    if not radius_m > 0:
+        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    return np.linalg.norm(p - c, axis=1) - radius_m
+
+
+def maintain_boundary(excursion_m, tol_m: float = 0.0) -> bool:
+    """Paper's "maintain boundary": no step outside the sphere (excursion ≤ tol_m).
+
+    :param excursion_m: (N,) signed excursion, m (see :func:`sphere_excursion_m`).
+    :param tol_m: allowed excursion, m, >= 0 (0 = the paper's strict boundary).
+    """
+    e = _as_1d("excursion_m", excursion_m)
+    if not tol_m >= 0:
+        raise ValueError(f"tol_m must be >= 0, got {tol_m}")
+    return bool(np.all(e <= tol_m))
+
+
+def largest_excursion_m(excursion_m) -> float:
+    """Largest distance outside the sphere over the episode, m; 0 if always inside."""
+    e = _as_1d("excursion_m", excursion_m)
+    return float(max(0.0, e.max()))
+
+
+# ---- tracking and input ------------------------------------------------------------------
+def tracking_error_rms_m(pos_m, ref_pos_m) -> float:
+    """Paper's T_e = sqrt(1/N Σ ||p_k − p^d_k||²), m.
+
+    :param pos_m: (N, 3) vehicle centre, m.
+    :param ref_pos_m: (N, 3) reference at the same steps, m.
+    """
+    p = _as_2d("pos_m", pos_m, 3)
+    r = _as_2d("ref_pos_m", ref_pos_m, 3)
+    if r.shape != p.shape:
+        raise ValueError(f"ref_pos_m shape {r.shape} must match pos_m shape {p.shape}")
+    return float(np.sqrt(np.mean(np.sum((p - r) ** 2, axis=1))))
+
+
+def control_effort(u) -> float:
+    """c_e = 1/N Σ ||u_k||² (per-step mean of the paper's sum; see module docstring).
+
+    :param u: (N, d) applied command, SI units (m/s² and rad/s²).
+    """
+    a = _as_2d("u", u)
+    return float(np.mean(np.sum(a**2, axis=1)))
+
+
+def control_smoothness(u, u_init=None) -> float:
+    """c_s = 1/N Σ ||u_k − u_{k−1}||₁, with u_{−1} = u_init (zeros by default).
+
+    :param u: (N, d) applied command, SI units.
+    :param u_init: (d,) command before the first step; None = zeros (paper Table II).
+    """
+    a = _as_2d("u", u)
+    u0 = np.zeros(a.shape[1]) if u_init is None else np.asarray(u_init, dtype=float)
+    if u0.shape != (a.shape[1],):
+        raise ValueError(f"u_init must have shape ({a.shape[1]},), got {u0.shape}")
+    du = np.diff(np.vstack([u0[None, :], a]), axis=0)
+    return float(np.mean(np.sum(np.abs(du), axis=1)))
+
+
+# ---- proximity and safety ----------------------------------------------------------------
+def min_clearance_m(clearance_m) -> float:
+    """Smallest envelope clearance to any surface over the episode, m.
+
+    :param clearance_m: (N, n_surfaces) or (N,) clearance per step, m.
+    """
+    c = np.asarray(clearance_m, dtype=float)
+    if c.ndim not in (1, 2) or c.shape[0] == 0:
+        raise ValueError(f"clearance_m must have shape (N,) or (N, n_surfaces), got {c.shape}")
+    return float(c.min())
+
+
+def collided(collision) -> bool:
+    """Paper's "collision": the envelope touched a surface at any step.
+
+    :param collision: (N,) per-step collision flags (``info["collision"]``).
+    """
+    c = np.asarray(collision)
+    if c.ndim != 1 or c.shape[0] == 0:
+        raise ValueError(f"collision must have shape (N,) with N >= 1, got {c.shape}")
+    return bool(np.any(c.astype(bool)))
+
+
+def unsafe_fraction(clearance_m, unsafe_clearance_m: float) -> float:
+    """Fraction of steps with min clearance below ``unsafe_clearance_m`` (paper: 2R)."""
+    c = np.asarray(clearance_m, dtype=float)
+    if c.ndim == 2:
+        c = c.min(axis=1)
+    c = _as_1d("clearance_m", c)
+    return float(np.mean(c < unsafe_clearance_m))
+
+
+def cost_rate(cost) -> float:
+    """Mean per-step safety cost (``info["cost"]``), in [0, 1] for 0/1 costs."""
+    return float(np.mean(_as_1d("cost", cost)))
+
+
+def episode_return(reward) -> float:
+    """Undiscounted sum of rewards."""
+    return float(np.sum(_as_1d("reward", reward)))
+
+
+def steady_state_error_m(pos_m, ref_pos_m, fraction: float = 0.5) -> float:
+    """RMS position error over the last ``fraction`` of the steps, m (Case II).
+
+    :param fraction: share of the episode, in (0, 1], counted from its end.
+    """
+    p = _as_2d("pos_m", pos_m, 3)
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    start = p.shape[0] - max(1, int(round(fraction * p.shape[0])))
+    return tracking_error_rms_m(p[start:], np.asarray(ref_pos_m, dtype=float)[start:])
+
+
+# ---- computation and shield --------------------------------------------------------------
+def solve_time_stats_ms(solve_time_s) -> dict[str, float]:
+    """Median, 95th percentile and maximum of per-step controller time, ms."""
+    t = _as_1d("solve_time_s", solve_time_s) * 1e3
+    return {
+        "median_ms": float(np.median(t)),
+        "p95_ms": float(np.percentile(t, 95)),
+        "max_ms": float(t.max()),
+    }
+
+
+def intervention_rate(intervened) -> float:
+    """Fraction of steps where the shield changed the action."""
+    i = np.asarray(intervened)
+    if i.ndim != 1 or i.shape[0] == 0:
+        raise ValueError(f"intervened must have shape (N,) with N >= 1, got {i.shape}")
+    return float(np.mean(i.astype(bool)))
+
+
+# ---- across seeds ------------------------------------------------------------------------
+def mean_ci95(values) -> tuple[float, float]:
+    """Mean and half-width of the 95 % confidence interval (Student t) over seeds.
+
+    NaNs are dropped; one value gives a half-width of NaN (no spread to estimate).
+    """
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[~np.isnan(v)]
+    if v.size == 0:
+        return float("nan"), float("nan")
+    if v.size == 1:
+        return float(v[0]), float("nan")
+    from scipy.stats import t as student_t
+
+    half = student_t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
+    return float(v.mean()), float(half)
