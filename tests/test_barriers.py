@@ -1,0 +1,205 @@
+"""Barrier functions: values, gradients against finite differences, and the CBF rows."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tunnel_env.barriers import (
+    SURFACE_NORMALS,
+    BarrierParams,
+    barriers_from_obs,
+    braking_term,
+    cbf_rows,
+    sphere_barrier,
+    surface_barrier,
+)
+from tunnel_env.config import TunnelFlightConfig
+from tunnel_env.layout import ObsLayout
+
+A_MAX = 2.5
+EPS = 1e-3
+
+
+def _fd(f, x, step=1e-6):
+    """Central finite-difference gradient of scalar f at x (1-D)."""
+    g = np.zeros_like(x)
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = step
+        g[i] = (f(x + e) - f(x - e)) / (2 * step)
+    return g
+
+
+def test_braking_term_is_exact_zero_at_boundary_and_conservative():
+    d = np.linspace(-0.2, 0.5, 701)
+    s, ds = braking_term(d, A_MAX, EPS)
+    assert braking_term(0.0, A_MAX, EPS)[0] == 0.0
+    # conservative: never above the true braking speed, within sqrt(2 a eps) of it
+    inside = d >= 0
+    true = np.sqrt(2 * A_MAX * d[inside])
+    assert np.all(s[inside] <= true + 1e-12)
+    assert np.all(true - s[inside] <= math.sqrt(2 * A_MAX * EPS) + 1e-12)
+    # strictly increasing and finite everywhere, negative exactly outside
+    assert np.all(np.diff(s) > 0)
+    assert np.all(np.isfinite(ds)) and np.all(ds > 0)
+    assert np.all((s < 0) == (d < 0))
+    # C1 at the joint d = 0
+    lo, hi = braking_term(np.array([-1e-9, 1e-9]), A_MAX, EPS)[1]
+    assert hi == pytest.approx(lo, rel=1e-4)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-0.6, 0.6), min_size=3, max_size=3),
+    st.lists(st.floats(-2, 2), min_size=3, max_size=3),
+)
+def test_sphere_barrier_gradients_match_finite_differences(q, w):
+    q, w = np.array(q), np.array(w)
+    r = 0.4
+    # stay off the kinks of the piecewise smoothing (|q| = r) where FD is ill-posed
+    nq = math.sqrt(q @ q + EPS**2)
+    if abs(r - nq) < 1e-4:
+        return
+    h, dq, dw = sphere_barrier(q, w, r, A_MAX, EPS)
+    fq = _fd(lambda x: float(sphere_barrier(x, w, r, A_MAX, EPS)[0]), q)
+    fw = _fd(lambda x: float(sphere_barrier(q, x, r, A_MAX, EPS)[0]), w)
+    scale = 1.0 + np.abs(dq).max()
+    assert np.allclose(dq, fq, atol=1e-5 * scale, rtol=1e-4)
+    assert np.allclose(dw, fw, atol=1e-7)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-0.3, 1.5), st.floats(-3, 3))
+def test_surface_barrier_gradients_match_finite_differences(gap, vn):
+    if abs(gap) < 1e-4:
+        return
+    h, dg, dv = surface_barrier(gap, vn, A_MAX, EPS)
+    fg = (surface_barrier(gap + 1e-7, vn, A_MAX, EPS)[0] - surface_barrier(gap - 1e-7, vn, A_MAX, EPS)[0]) / 2e-7
+    fv = (surface_barrier(gap, vn + 1e-7, A_MAX, EPS)[0] - surface_barrier(gap, vn - 1e-7, A_MAX, EPS)[0]) / 2e-7
+    assert dg == pytest.approx(fg, rel=1e-4, abs=1e-6)
+    assert dv == pytest.approx(fv, rel=1e-6)
+
+
+def test_sphere_barrier_sign_matches_safety_at_rest_and_braking():
+    r = 0.4
+    # at rest: safe exactly inside the sphere (up to the eps-smoothed norm)
+    for dist, safe in ((0.0, True), (0.2, True), (0.39, True), (0.41, False), (0.8, False)):
+        h, _, _ = sphere_barrier(np.array([dist, 0, 0]), np.zeros(3), r, A_MAX, EPS)
+        assert (h >= 0) == safe, (dist, h)
+    # moving outward faster than a_max can stop within the remaining distance: unsafe
+    d_left = 0.1
+    v_stop = math.sqrt(2 * A_MAX * d_left)
+    h_fast, _, _ = sphere_barrier(np.array([r - d_left, 0, 0]), np.array([1.05 * v_stop, 0, 0]), r, A_MAX, EPS)
+    h_slow, _, _ = sphere_barrier(np.array([r - d_left, 0, 0]), np.array([0.8 * v_stop, 0, 0]), r, A_MAX, EPS)
+    assert h_fast < 0 < h_slow
+    # finite at the centre with any velocity
+    h0, dq0, dw0 = sphere_barrier(np.zeros(3), np.array([1.0, -2.0, 0.5]), r, A_MAX, EPS)
+    assert np.isfinite(h0) and np.all(np.isfinite(dq0)) and np.all(np.isfinite(dw0))
+
+
+def test_barriers_accept_batch_dimensions():
+    rng = np.random.default_rng(0)
+    q, w = rng.normal(size=(5, 7, 3)) * 0.3, rng.normal(size=(5, 7, 3))
+    h, dq, dw = sphere_barrier(q, w, 0.4, A_MAX, EPS)
+    assert h.shape == (5, 7) and dq.shape == (5, 7, 3) and dw.shape == (5, 7, 3)
+    h1, dq1, _ = sphere_barrier(q[2, 3], w[2, 3], 0.4, A_MAX, EPS)
+    assert h1 == pytest.approx(h[2, 3]) and np.allclose(dq1, dq[2, 3])
+
+
+def _obs(config: TunnelFlightConfig, pos, vel, clearance, center=(0, 0, 0), cvel=(0, 0, 0)):
+    layout = ObsLayout(config.lookahead_steps)
+    o = np.zeros(layout.size)
+    o[layout["pos_m"]] = pos
+    o[layout["vel_mps"]] = vel
+    o[layout["clearance_m"]] = clearance
+    o[layout["sphere_center_rel_m"]] = np.asarray(center) - np.asarray(pos)
+    o[layout["sphere_vel_mps"]] = cvel
+    o[layout["sphere_radius_m"]] = config.sphere_radius_m
+    return o, layout
+
+
+def test_barriers_from_obs_sphere_matches_direct_call():
+    cfg = TunnelFlightConfig(task="bounding")
+    params = BarrierParams.default()
+    obs, layout = _obs(cfg, (5.1, 1.2, 0.9), (0.3, -0.2, 0.1), (0.8, 0.9, 0.8, 0.5), (5.0, 1.0, 1.0), (0.1, 0, 0))
+    h, dp, dv = barriers_from_obs(obs, layout, cfg, params)
+    hq, dq, dw = sphere_barrier(
+        np.array([0.1, 0.2, -0.1]), np.array([0.2, -0.2, 0.1]), cfg.sphere_radius_m,
+        params.accel_max(cfg), params.eps_m,
+    )
+    assert h.shape == (1,) and h[0] == pytest.approx(hq)
+    assert np.allclose(dp[0], dq) and np.allclose(dv[0], dw)
+
+
+def test_barriers_from_obs_surfaces_and_gradient_in_position():
+    cfg = TunnelFlightConfig(task="proximity")
+    params = BarrierParams.default()
+    pos, vel = np.array([3.0, 0.5, 0.4]), np.array([0.2, -0.4, -0.3])
+    clear = np.array([0.30, 1.50, 0.18, 1.10])
+    obs, layout = _obs(cfg, pos, vel, clear)
+    h, dp, dv = barriers_from_obs(obs, layout, cfg, params)
+    assert h.shape == (4,) and dp.shape == (4, 3)
+    assert np.allclose(dv, SURFACE_NORMALS)
+    # moving a distance dx changes each clearance by n.dx: compare to a finite difference
+    for j in range(4):
+        def hj(x, j=j):
+            c = clear + SURFACE_NORMALS @ (x - pos)
+            o, _ = _obs(cfg, x, vel, c)
+            return float(barriers_from_obs(o, layout, cfg, params)[0][j])
+        assert np.allclose(_fd(hj, pos), dp[j], rtol=1e-4, atol=1e-6)
+    # approaching the ground (vz < 0) lowers its barrier relative to rest
+    o_rest, _ = _obs(cfg, pos, np.zeros(3), clear)
+    assert h[0] < barriers_from_obs(o_rest, layout, cfg, params)[0][0]
+
+
+@pytest.mark.parametrize("task", ["bounding", "proximity"])
+def test_cbf_rows_equal_the_condition_along_a_real_trajectory(task):
+    """A u >= b is the same as hdot + gamma (h^z - lam) >= margin, hdot by finite difference."""
+    cfg = TunnelFlightConfig(task=task)
+    params = BarrierParams.default().with_(robust=False)
+    rng = np.random.default_rng(1)
+    pos, vel = np.array([4.0, 0.9, 0.7]), np.array([0.3, 0.4, -0.5])
+    center, cvel = np.array([4.1, 1.0, 1.0]), np.array([0.1, 0.0, 0.0])
+    clear = np.array([0.5, 1.2, 0.6, 0.9])
+    obs, layout = _obs(cfg, pos, vel, clear, center, cvel)
+    A, b = cbf_rows(obs, layout, cfg, params)
+    h0 = barriers_from_obs(obs, layout, cfg, params)[0]
+    for _ in range(5):
+        u = rng.uniform(-3, 3, size=3)
+        dt = 1e-6
+        p1, v1 = pos + vel * dt + 0.5 * u * dt * dt, vel + u * dt
+        c1 = center + cvel * dt
+        o1, _ = _obs(cfg, p1, v1, clear + SURFACE_NORMALS @ (p1 - pos), c1, cvel)
+        hdot = (barriers_from_obs(o1, layout, cfg, params)[0] - h0) / dt
+        cond = hdot + params.gamma * (h0**params.z - params.lam)
+        assert np.allclose(A @ u - b, cond, rtol=1e-4, atol=1e-4)
+
+
+def test_robust_rows_are_tighter_by_the_worst_case_disturbance():
+    cfg = TunnelFlightConfig(task="bounding")
+    obs, layout = _obs(cfg, (5.1, 1.2, 0.9), (0.3, -0.2, 0.1), (0.8, 0.9, 0.8, 0.5), (5.0, 1.0, 1.0))
+    p = BarrierParams.default()
+    _, b_r = cbf_rows(obs, layout, cfg, p)
+    _, b_n = cbf_rows(obs, layout, cfg, p.with_(robust=False))
+    d = p.disturbance(cfg)
+    assert d == pytest.approx(0.8 + math.hypot(0.052, 0.062) / 1.5)
+    assert np.allclose(b_r - b_n, d)  # |dh/dw| = |q/|q|_s| ~ 1 for the sphere
+    assert p.accel_max(cfg) == pytest.approx(3.0 - d)
+
+
+def test_paper_preset_is_table_ii_and_bad_params_fail_by_name():
+    p = BarrierParams.paper()
+    cfg = TunnelFlightConfig()
+    assert (p.gamma, p.z, p.lam, p.robust) == (3.0, 3, 8.0, False)
+    assert p.accel_max(cfg) == 3.0
+    # the documented consequence: at rest h >= lam^(1/z) needs a 0.67 m margin at a_max = 3
+    assert 8.0 ** (2 / 3) / (2 * 3.0) == pytest.approx(0.667, abs=1e-3)
+    for kw, name in (({"gamma": 0.0}, "gamma"), ({"z": 2}, "z"), ({"lam": -1.0}, "lam"),
+                     ({"eps_m": 0.0}, "eps_m"), ({"radius_margin_m": -0.1}, "radius_margin_m")):
+        with pytest.raises(ValueError, match=name):
+            BarrierParams(**kw)

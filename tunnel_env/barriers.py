@@ -1,0 +1,243 @@
+"""Control barrier functions of TunnelFlight: the one copy used by MPC-CBF and the shield.
+
+h >= 0 is safe. Both barriers are the braking-distance form of Wang, Ames and
+Egerstedt (2017), which is what the paper's printed h1/h2 intend (the printed h1 is
+negative inside the sphere and treats a_max as a vector; see docs/controllers.md):
+
+* sphere (Case I), q = p - c, w = v - v_c::
+
+      h1 = s(r - |q|) - q.w / |q|
+
+* surface j (Cases II/III), gap = clearance_j - d_s, vn = n_j . v (n_j inward normal)::
+
+      h2 = s(gap) + vn
+
+with ``s(d) = sqrt(2 a_max d)`` smoothed (below). The condition (paper eqs.
+``invariance`` / ``disturbance_invariance``) is ``hdot + gamma (h^z - lambda) >= 0``.
+
+Smoothing (so that every value and gradient is finite and h keeps its sign):
+
+* ``s(d) = sqrt(2 a) (sqrt(d + eps) - sqrt(eps))`` for d >= 0 and its tangent line
+  ``s(d) = sqrt(2 a) d / (2 sqrt(eps))`` for d < 0. C1, s(0) = 0 exactly, s(d) <=
+  sqrt(2 a d) (conservative by at most sqrt(2 a eps)), and strictly increasing for all
+  d, so outside the safe set h < 0 and grows as the vehicle returns: the condition
+  then asks to steer back instead of being undefined.
+* ``|q|`` is replaced by ``sqrt(|q|^2 + eps^2)`` (>= |q|, so r - |q| is conservative)
+  and the direction by ``q / sqrt(|q|^2 + eps^2)``: finite at the centre.
+
+Every function accepts leading batch dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.layout import ObsLayout
+
+# Inward unit normals in SURFACES order: ground z=0 (+z), ceiling z=H (-z),
+# wall_left y=0 (+y), wall_right y=W (-y). d clearance / d p = normal.
+SURFACE_NORMALS = np.array(
+    [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]
+)
+assert len(SURFACES) == SURFACE_NORMALS.shape[0]
+
+
+@dataclass(frozen=True)
+class BarrierParams:
+    """Parameters of the barriers and of the condition hdot + gamma (h^z - lambda) >= 0.
+
+    :param gamma: relaxation coefficient gamma > 0 (1/s; paper Table II: 3).
+    :param z: exponent, an odd positive integer so h^z keeps the sign of h (paper: 3).
+    :param lam: disturbance-rejection lambda >= 0 (paper Table II: 8). At rest the
+        condition keeps h >= lam^(1/z), a margin lam^(2/z) / (2 a_max) metres.
+    :param accel_max_mps2: a_max of the braking distance, > 0. ``None`` means "the
+        smallest axis limit minus the disturbance bound" (derived from the config).
+    :param disturbance_mps2: declared disturbance bound (m/s^2, norm) used by the
+        robust rows. ``None`` means config.wind_max_mps2 + sidewall force / mass.
+    :param robust: add the worst case of the disturbance bound to every row.
+    :param radius_margin_m: Case I, shrink the sphere radius by this much (>= 0).
+    :param eps_m: smoothing length of the square root and of the centre direction (m, > 0).
+    """
+
+    gamma: float = 3.0
+    z: int = 3
+    lam: float = 0.05
+    accel_max_mps2: float | None = None
+    disturbance_mps2: float | None = None
+    robust: bool = True
+    radius_margin_m: float = 0.0
+    eps_m: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.gamma) and self.gamma > 0):
+            raise ValueError(f"gamma must be a finite number > 0, got {self.gamma!r}")
+        if not (isinstance(self.z, int) and self.z >= 1 and self.z % 2 == 1):
+            raise ValueError(f"z must be an odd integer >= 1 (so h^z keeps sign), got {self.z!r}")
+        if not (math.isfinite(self.lam) and self.lam >= 0):
+            raise ValueError(f"lam must be a finite number >= 0, got {self.lam!r}")
+        for name in ("accel_max_mps2",):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be None or a finite number > 0, got {v!r}")
+        d = self.disturbance_mps2
+        if d is not None and not (math.isfinite(d) and d >= 0):
+            raise ValueError(f"disturbance_mps2 must be None or a finite number >= 0, got {d!r}")
+        if not (math.isfinite(self.radius_margin_m) and self.radius_margin_m >= 0):
+            raise ValueError(f"radius_margin_m must be a finite number >= 0, got {self.radius_margin_m!r}")
+        if not (math.isfinite(self.eps_m) and 0 < self.eps_m <= 0.1):
+            raise ValueError(f"eps_m must be in (0, 0.1] m, got {self.eps_m!r}")
+
+    @classmethod
+    def paper(cls) -> BarrierParams:
+        """Table II exactly: gamma = 3, lambda = 8, z = 3; a_max = the smallest axis limit, nominal rows."""
+        return cls(gamma=3.0, z=3, lam=8.0, accel_max_mps2=None, disturbance_mps2=0.0,
+                   robust=False, radius_margin_m=0.0)
+
+    @classmethod
+    def default(cls) -> BarrierParams:
+        """Tuned for our geometry: small lambda, a_max tightened by the disturbance bound, robust rows."""
+        return cls()
+
+    def with_(self, **kw) -> BarrierParams:
+        return replace(self, **kw)
+
+    # ---- values derived from the config ---------------------------------------------
+    def disturbance(self, config: TunnelFlightConfig) -> float:
+        """Declared disturbance bound (m/s^2): wind plus the sidewall pull over the mass."""
+        if self.disturbance_mps2 is not None:
+            return self.disturbance_mps2
+        side = math.hypot(config.sidewall_max_lateral_n, config.sidewall_max_vertical_n)
+        return config.wind_max_mps2 * config.wind + side / config.mass_kg * config.sidewall_effect
+
+    def accel_max(self, config: TunnelFlightConfig) -> float:
+        """a_max of the braking distance (m/s^2)."""
+        if self.accel_max_mps2 is not None:
+            return self.accel_max_mps2
+        a = min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2) - self.disturbance(config)
+        if a <= 0:
+            raise ValueError(
+                "accel limits must exceed the disturbance bound for a braking barrier: "
+                f"min accel limit {min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2)} "
+                f"<= disturbance {self.disturbance(config):.3f} m/s^2"
+            )
+        return a
+
+
+# ---- smoothed braking-distance term ----------------------------------------------------
+def braking_term(d_m, accel_max_mps2: float, eps: float):
+    """Smoothed s(d) = sqrt(2 a d) and its derivative ds/dd.
+
+    :param d_m: distance to the boundary (m), any shape; negative outside the safe set.
+    :param accel_max_mps2: a_max > 0.
+    :param eps: smoothing length (m) > 0.
+    :return: (s, ds_dd), same shape as d_m.
+    """
+    d = np.asarray(d_m, dtype=float)
+    k = math.sqrt(2.0 * accel_max_mps2)
+    se = math.sqrt(eps)
+    root = np.sqrt(np.maximum(d, 0.0) + eps)
+    s = np.where(d >= 0.0, k * (root - se), k * d / (2.0 * se))
+    ds = np.where(d >= 0.0, k / (2.0 * root), k / (2.0 * se))
+    return s, ds
+
+
+def sphere_barrier(q, w, radius_m: float, accel_max_mps2: float, eps: float = 1e-3):
+    """Stay-inside-a-sphere barrier h1 = s(r - |q|) - q.w / |q| (smoothed).
+
+    :param q: (..., 3) position relative to the centre, p - c (m).
+    :param w: (..., 3) velocity relative to the centre's, v - v_c (m/s).
+    :param radius_m: sphere radius r > 0 (m).
+    :param accel_max_mps2: braking deceleration a_max > 0.
+    :param eps: smoothing length (m) > 0.
+    :return: (h (...), dh_dq (..., 3), dh_dw (..., 3)).
+    """
+    q = np.asarray(q, dtype=float)
+    w = np.asarray(w, dtype=float)
+    nq = np.sqrt(np.sum(q * q, axis=-1) + eps * eps)
+    u = q / nq[..., None]
+    s, ds = braking_term(radius_m - nq, accel_max_mps2, eps)
+    uw = np.sum(u * w, axis=-1)
+    h = s - uw
+    # d|q|_s/dq = u;  d(u.w)/dq = (w - u (u.w)) / |q|_s
+    dh_dq = -ds[..., None] * u - (w - u * uw[..., None]) / nq[..., None]
+    dh_dw = -u
+    return h, dh_dq, dh_dw
+
+
+def surface_barrier(gap_m, vn_mps, accel_max_mps2: float, eps: float = 1e-3):
+    """Keep-away-from-a-surface barrier h2 = s(gap) + vn (smoothed).
+
+    :param gap_m: clearance minus the safe distance d_s (m), any shape.
+    :param vn_mps: velocity along the surface's inward normal (m/s), same shape.
+    :param accel_max_mps2: braking deceleration a_max > 0.
+    :param eps: smoothing length (m) > 0.
+    :return: (h, dh_dgap, dh_dvn), each the shape of gap_m.
+    """
+    s, ds = braking_term(gap_m, accel_max_mps2, eps)
+    vn = np.asarray(vn_mps, dtype=float)
+    return s + vn, ds, np.ones_like(s + vn)
+
+
+# ---- from the observation ----------------------------------------------------------------
+def barrier_kind(config: TunnelFlightConfig) -> str:
+    """"sphere" for Case I, "surface" for Cases II and III."""
+    return "sphere" if config.task == "bounding" else "surface"
+
+
+def barriers_from_obs(obs, layout: ObsLayout, config: TunnelFlightConfig, params: BarrierParams):
+    """Every barrier active in the task, with gradients in world position and velocity.
+
+    Case I: one sphere barrier (radius shrunk by params.radius_margin_m). Cases II and
+    III: one surface barrier per surface in SURFACES order, gap = clearance - d_s
+    (d_s = config.min_clearance_m); d clearance / d p is the inward normal (the
+    attitude-dependent envelope offset frozen at its current value).
+
+    :param obs: (..., obs_dim) observation(s).
+    :return: (h (..., m), dh_dp (..., m, 3), dh_dv (..., m, 3)), m = 1 or 4.
+    """
+    obs = np.asarray(obs, dtype=float)
+    a = params.accel_max(config)
+    v = obs[..., layout["vel_mps"]]
+    if barrier_kind(config) == "sphere":
+        q = -obs[..., layout["sphere_center_rel_m"]]
+        w = v - obs[..., layout["sphere_vel_mps"]]
+        r = config.sphere_radius_m - params.radius_margin_m
+        h, dq, dw = sphere_barrier(q, w, r, a, params.eps_m)
+        return h[..., None], dq[..., None, :], dw[..., None, :]
+    gap = obs[..., layout["clearance_m"]] - config.min_clearance_m
+    vn = v @ SURFACE_NORMALS.T
+    h, dg, _ = surface_barrier(gap, vn, a, params.eps_m)
+    dh_dp = dg[..., None] * SURFACE_NORMALS
+    dh_dv = np.broadcast_to(SURFACE_NORMALS, dh_dp.shape).copy()
+    return h, dh_dp, dh_dv
+
+
+def relative_velocity(obs, layout: ObsLayout, config: TunnelFlightConfig):
+    """Velocity that drives the barrier's position argument: v - v_c (Case I) or v."""
+    obs = np.asarray(obs, dtype=float)
+    v = obs[..., layout["vel_mps"]]
+    if barrier_kind(config) == "sphere":
+        return v - obs[..., layout["sphere_vel_mps"]]
+    return v
+
+
+def cbf_rows(obs, layout: ObsLayout, config: TunnelFlightConfig, params: BarrierParams):
+    """Continuous-time condition hdot + gamma (h^z - lambda) >= 0 as rows A @ u >= b.
+
+    hdot = dh_dp . w + dh_dv . (u + d) with w the relative velocity (the sphere's
+    centre moves at constant velocity) and d the disturbance. With params.robust, the
+    worst case |dh_dv| * d_max of a disturbance of norm <= d_max is added to b.
+
+    :param obs: (..., obs_dim) observation(s).
+    :return: (A (..., m, 3), b (..., m)) in world acceleration u (m/s^2).
+    """
+    h, dh_dp, dh_dv = barriers_from_obs(obs, layout, config, params)
+    w = relative_velocity(obs, layout, config)
+    b = -np.einsum("...mi,...i->...m", dh_dp, w) - params.gamma * (h**params.z - params.lam)
+    if params.robust:
+        b = b + np.linalg.norm(dh_dv, axis=-1) * params.disturbance(config)
+    return dh_dv, b
