@@ -1,0 +1,254 @@
+"""``python -m eval``: the paper's Table III and figures from our runs.
+
+    python -m eval --quick                       # a few seeds, prints the Markdown table
+    python -m eval --out results/                # full run: table, CSV, JSON, figures
+    python -m eval --controllers mpc_cbf,mpc_cbf:slsqp --cases case1 --seeds 3
+    python -m eval --backend ray --address auto  # on a Ray cluster
+
+See docs/evaluation.md for the protocols and metric definitions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from eval import protocols, tables
+from eval.backends import BACKENDS, run_jobs
+from eval.specs import ControllerSpec
+
+PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
+FULL_SET = PAPER_SET + ("mpc_cbf@paper",)
+QUICK_HOVER_GRID_M = (0.5, 0.4, 0.3, 0.2, 0.1, 0.05)
+
+
+@dataclass
+class EvalConfig:
+    """What one evaluation runs (the CLI fills it; see ``--help``)."""
+
+    controllers: tuple[str, ...] = FULL_SET
+    cases: tuple[str, ...] = protocols.CASES
+    seeds: int = 10  # Case I and III seeds
+    hover_seeds: int = 5  # Case II seeds (each a whole descending search)
+    seed_start: int = 0
+    steps: int = 1000  # Case I/III episode length (paper: 100 s)
+    hover_steps: int = protocols.DEFAULT_HOVER_STEPS
+    hover_grid_m: tuple[float, ...] = protocols.DEFAULT_HOVER_GRID_M
+    hover_tol_m: float = protocols.DEFAULT_HOVER_TOL_M
+    backend: str = "local"
+    workers: int | None = None
+    address: str | None = None
+    out: Path | None = Path("results")
+    figures: bool = True
+    progress: bool = True
+    learned: bool = True  # add the shipped learned policies when present
+    env_kwargs: dict = field(default_factory=dict)
+
+
+def _grid(text: str) -> tuple[float, ...]:
+    """``start:stop:step`` (descending, inclusive of start) or a comma list, in metres."""
+    if ":" in text:
+        start, stop, step = (float(x) for x in text.split(":"))
+        if not (start > stop > 0 and step > 0):
+            raise argparse.ArgumentTypeError(
+                f"--hover-grid start:stop:step needs start > stop > 0 and step > 0, got {text!r}")
+        n = int(round((start - stop) / step)) + 1
+        return tuple(round(start - i * step, 6) for i in range(n) if start - i * step > stop - 1e-9)
+    vals = tuple(float(x) for x in text.split(","))
+    if any(not b < a for a, b in zip(vals, vals[1:], strict=False)) or min(vals) <= 0:
+        raise argparse.ArgumentTypeError(f"--hover-grid list must be > 0 and descending, got {text!r}")
+    return vals
+
+
+def _shipped_learned() -> list[str]:
+    from eval.runner import SHIPPED_POLICY_DIR
+
+    have = {p.name for p in SHIPPED_POLICY_DIR.glob("*") if (p / "config.json").exists()}
+    out = []
+    if {"bounding_none", "proximity_none"} & have:
+        out.append("ppo")
+    if {"bounding_train", "proximity_train"} & have:
+        out.append("ppo_shield")
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m eval", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true",
+                   help="a few seeds, short Case II search; prints the table (no files unless --out)")
+    p.add_argument("--out", type=Path, default=None, help="results folder (full run default: results/)")
+    p.add_argument("--controllers", default=None,
+                   help="comma list, e.g. naive_mpc,mpc_hc,mpc_cbf,mpc_cbf:slsqp,mpc_cbf@paper,"
+                        "ppo,ppo_shield,run=PATH,mpc_cbf+shield (default: the paper's three, "
+                        "mpc_cbf@paper and the shipped learned policies)")
+    p.add_argument("--cases", default=None, help="comma list of case1,case2,case3 (default: all)")
+    p.add_argument("--seeds", type=int, default=None, help="Case I/III seeds (full 10, quick 2)")
+    p.add_argument("--hover-seeds", type=int, default=None, help="Case II seeds (full 5, quick 1)")
+    p.add_argument("--seed-start", type=int, default=0, help="first seed (seeds are consecutive)")
+    p.add_argument("--steps", type=int, default=None, help="Case I/III steps (default 1000 = 100 s)")
+    p.add_argument("--hover-steps", type=int, default=None, help="Case II steps per level (full 200)")
+    p.add_argument("--hover-grid", type=_grid, default=None,
+                   help="Case II clearances, m: start:stop:step or a descending list "
+                        "(full 0.60:0.02:0.02, quick 0.5,0.4,0.3,0.2,0.1,0.05)")
+    p.add_argument("--hover-tol", type=float, default=protocols.DEFAULT_HOVER_TOL_M,
+                   help="Case II steady-state RMS error allowed, m (default 0.05)")
+    p.add_argument("--backend", choices=BACKENDS, default="local", help="where episodes run")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-learned", action="store_true", help="leave out the shipped learned policies")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> EvalConfig:
+    quick = args.quick
+    cfg = EvalConfig(
+        controllers=PAPER_SET if quick else FULL_SET,
+        seeds=2 if quick else 10,
+        hover_seeds=1 if quick else 5,
+        steps=1000,
+        hover_steps=100 if quick else protocols.DEFAULT_HOVER_STEPS,
+        hover_grid_m=QUICK_HOVER_GRID_M if quick else protocols.DEFAULT_HOVER_GRID_M,
+        out=args.out if (args.out is not None or quick) else Path("results"),
+        figures=not args.no_figures and not (quick and args.out is None),
+        learned=not args.no_learned and not quick and args.controllers is None,
+    )
+    if args.controllers:
+        cfg.controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if args.cases:
+        cfg.cases = tuple(c.strip() for c in args.cases.split(",") if c.strip())
+        bad = [c for c in cfg.cases if c not in protocols.CASES]
+        if bad:
+            raise SystemExit(f"--cases must be among {protocols.CASES}, got {bad}")
+    for name in ("seeds", "hover_seeds", "steps", "hover_steps"):
+        v = getattr(args, name)
+        if v is not None:
+            if v < 1:
+                raise SystemExit(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+            setattr(cfg, name, v)
+    if args.seed_start < 0:
+        raise SystemExit(f"--seed-start must be >= 0, got {args.seed_start}")
+    if args.workers is not None and args.workers < 1:
+        raise SystemExit(f"--workers must be >= 1, got {args.workers}")
+    if not args.hover_tol > 0:
+        raise SystemExit(f"--hover-tol must be > 0, got {args.hover_tol}")
+    if args.hover_grid is not None:
+        cfg.hover_grid_m = args.hover_grid
+    cfg.seed_start = args.seed_start
+    cfg.hover_tol_m = args.hover_tol
+    cfg.backend, cfg.workers, cfg.address = args.backend, args.workers, args.address
+    cfg.progress = not args.no_progress
+    return cfg
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run every job of ``cfg``; return summaries, aggregate, table and recorded tracks."""
+    labels = list(cfg.controllers)
+    if cfg.learned:
+        labels += [c for c in _shipped_learned() if c not in labels]
+    specs = [ControllerSpec.parse(c) for c in labels]  # validates every name up front
+    labels = [s.label for s in specs]
+    seeds = range(cfg.seed_start, cfg.seed_start + cfg.seeds)
+    jobs: list = []
+    for case in ("case1", "case3"):
+        if case in cfg.cases:
+            jobs += protocols.episode_jobs(case, specs, seeds, cfg.steps,
+                                           record_seed=cfg.seed_start, extra_kwargs=cfg.env_kwargs)
+    if "case2" in cfg.cases:
+        # Learned policies were trained for Case I/III; Case II is for the scripted ones.
+        hover_specs = [s for s in specs if s.scripted]
+        jobs += protocols.hover_jobs(hover_specs, range(cfg.seed_start, cfg.seed_start + cfg.hover_seeds),
+                                     grid_m=cfg.hover_grid_m, max_episode_steps=cfg.hover_steps,
+                                     tol_m=cfg.hover_tol_m, extra_kwargs=cfg.env_kwargs)
+    # Long jobs first: Case II searches run many episodes, so start them early.
+    order = sorted(range(len(jobs)), key=lambda i: jobs[i].case != "case2")
+    t0 = time.perf_counter()
+    done = run_jobs([jobs[i] for i in order], cfg.backend, cfg.workers, cfg.address, cfg.progress)
+    results: list = [None] * len(jobs)
+    for i, r in zip(order, done, strict=True):
+        results[i] = r
+    wall_s = time.perf_counter() - t0
+    rows = tables.summaries(results)
+    agg = tables.aggregate(rows, labels)
+    tracks: dict = {"case1": {}, "case3": {}}
+    for job, r in zip(jobs, results, strict=True):
+        if getattr(job, "record", False) and r["arrays"] is not None:
+            tracks[job.case][job.controller.label] = r["arrays"]
+    levels = [lvl for r in results if "levels" in r for lvl in r["levels"]]
+    return {"controllers": labels, "rows": rows, "levels": levels, "aggregate": agg,
+            "table": tables.markdown_table(agg, labels), "tracks": tracks, "wall_s": wall_s,
+            "n_jobs": len(jobs)}
+
+
+def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
+    """Table, CSVs, JSON, trajectories and figures under ``cfg.out``."""
+    import numpy as np
+
+    from tunnel_env.config import TunnelFlightConfig
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    command = "python -m eval " + " ".join(argv)
+    header = (f"<!-- {command} ; {res['n_jobs']} jobs, {res['wall_s']:.1f} s wall, "
+              f"backend {cfg.backend} -->\n")
+    (out / "table.md").write_text(header + res["table"] + "\n")
+    episodes = [r for r in res["rows"] if r["case"] != "case2"]
+    searches = [r for r in res["rows"] if r["case"] == "case2"]
+    if episodes:
+        tables.write_csv(episodes, out / "episodes.csv")
+    if searches:
+        tables.write_csv(searches, out / "case2_searches.csv")
+        tables.write_csv(res["levels"], out / "case2_levels.csv")
+    meta = {"command": command, "wall_s": res["wall_s"], "backend": cfg.backend,
+            "workers": cfg.workers, "python": platform.python_version(),
+            "controllers": res["controllers"], "cases": list(cfg.cases),
+            "seeds": cfg.seeds, "hover_seeds": cfg.hover_seeds, "seed_start": cfg.seed_start,
+            "steps": cfg.steps, "hover_steps": cfg.hover_steps, "hover_grid_m": list(cfg.hover_grid_m),
+            "hover_tol_m": cfg.hover_tol_m}
+    agg = [{"case": k[0], "field": k[1], "controller": c, **v}
+           for k, cells in res["aggregate"].items() for c, v in cells.items()]
+    tables.write_json({"meta": meta, "aggregate": agg, "episodes": episodes,
+                       "case2_searches": searches}, out / "results.json")
+    flat = {f"{case}/{ctrl}/{k}": v for case, t in res["tracks"].items()
+            for ctrl, arrs in t.items() for k, v in arrs.items()}
+    if flat:
+        np.savez_compressed(out / "trajectories.npz", **flat)
+    if cfg.figures:
+        from eval import figures
+
+        figdir = out / "figures"
+        figdir.mkdir(exist_ok=True)
+        base = TunnelFlightConfig.from_kwargs(**cfg.env_kwargs)
+        if res["tracks"]["case1"]:
+            figures.fig_case1_3d(res["tracks"]["case1"], base.sphere_radius_m, figdir / "case1_3d.png")
+            figures.fig_position_time(res["tracks"]["case1"], "case1", base.control_dt_s,
+                                      figdir / "case1_position.png", base.sphere_radius_m)
+        if res["tracks"]["case3"]:
+            figures.fig_position_time(res["tracks"]["case3"], "case3", base.control_dt_s,
+                                      figdir / "case3_position.png")
+        if searches:
+            figures.fig_case2_bars(res["aggregate"], res["controllers"], figdir / "case2_min_distance.png")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    cfg = config_from_args(args)
+    res = evaluate(cfg)
+    print(res["table"])
+    print(f"\n{res['n_jobs']} jobs in {res['wall_s']:.1f} s ({cfg.backend} backend)")
+    if cfg.out is not None:
+        out = write_results(cfg, res, argv)
+        print(f"results written to {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,139 @@
+"""The paper's figures from our runs (PNG, matplotlib's Agg backend, no display needed).
+
+- ``fig_case1_3d``: Fig. 3 analogue, the 3-D path with the moving safe region, one
+  panel per controller.
+- ``fig_position_time``: Fig. 4 (Case I) and Fig. 5 (Case III) analogues, position
+  against time per controller with the reference; Case I shades the sphere's extent
+  per axis, Case III marks a collision.
+- ``fig_case2_bars``: Case II minimum safe distance per surface, ours (mean and 95 % CI
+  over seeds) beside the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from eval.paper import PAPER_CONTROLLERS, TABLE_III
+
+DPI = 80  # small PNGs: they are committed under docs/figures/
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig_case1_3d(tracks: Mapping[str, dict], radius_m: float, path: Path) -> Path:
+    """3-D path of the centre, the reference and the swept safe sphere, per controller.
+
+    :param tracks: controller label -> recorded arrays of one Case I episode.
+    :param radius_m: safe-sphere radius, m.
+    """
+    plt = _plt()
+    n = len(tracks)
+    fig = plt.figure(figsize=(4.2 * n, 4.0))
+    u = np.linspace(0, 2 * np.pi, 24)
+    for i, (label, a) in enumerate(tracks.items()):
+        ax = fig.add_subplot(1, n, i + 1, projection="3d")
+        c, p, r = a["sphere_center_m"], a["pos_m"], a["ref_pos_m"]
+        # the sphere swept along its centre path: circles of radius r in the y-z plane
+        for k in np.linspace(0, len(c) - 1, 12).astype(int):
+            ax.plot(np.full_like(u, c[k, 0]), c[k, 1] + radius_m * np.cos(u),
+                    c[k, 2] + radius_m * np.sin(u), color="tab:green", lw=0.6, alpha=0.6)
+        ax.plot(*r.T, color="tab:orange", lw=0.8, label="reference")
+        ax.plot(*p.T, color="tab:blue", lw=1.0, label="UAV centre")
+        out = a["sphere_excursion_m"] > 0
+        if out.any():
+            ax.scatter(*p[out].T, color="tab:red", s=2, label="outside sphere")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        if i == 0:
+            ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle("Case I: path and safe region (green)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def fig_position_time(tracks: Mapping[str, dict], case: str, dt_s: float, path: Path,
+                      radius_m: float | None = None) -> Path:
+    """Position against time per controller (rows) and axis (columns), with the reference.
+
+    :param case: ``case1`` (shades centre ± radius per axis) or ``case3``.
+    :param dt_s: control period, s.
+    """
+    plt = _plt()
+    n = len(tracks)
+    fig, axes = plt.subplots(n, 3, figsize=(11, 2.0 * n + 0.6), squeeze=False, sharex=True)
+    for i, (label, a) in enumerate(tracks.items()):
+        t = dt_s * np.arange(1, len(a["pos_m"]) + 1)
+        for j, name in enumerate("xyz"):
+            ax = axes[i, j]
+            if case == "case1" and radius_m is not None:
+                c = a["sphere_center_m"][:, j]
+                ax.fill_between(t, c - radius_m, c + radius_m, color="tab:green", alpha=0.2, lw=0)
+            ax.plot(t, a["ref_pos_m"][:, j], color="tab:orange", lw=0.8)
+            ax.plot(t, a["pos_m"][:, j], color="tab:blue", lw=1.0)
+            if a["collision"].any():
+                ax.axvline(t[np.argmax(a["collision"])], color="tab:red", ls="--", lw=1)
+            if j == 0:
+                ax.set_ylabel(f"{label}\n{name} (m)", fontsize=8)
+            else:
+                ax.set_ylabel(f"{name} (m)", fontsize=8)
+            ax.tick_params(labelsize=7)
+    for j in range(3):
+        axes[-1, j].set_xlabel("t (s)", fontsize=8)
+    title = {"case1": "Case I: position (blue), reference (orange), safe region (green)",
+             "case3": "Case III: position (blue), reference (orange), collision (red)"}[case]
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def fig_case2_bars(agg: dict, controllers: Sequence[str], path: Path) -> Path:
+    """Minimum safe hover distance per surface: ours (mean, 95 % CI) beside the paper's."""
+    plt = _plt()
+    surfaces = ("ground", "ceiling", "sidewall")
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), sharey=True)
+    for ax, surf in zip(axes, surfaces, strict=True):
+        key = ("case2", f"min_safe_distance_{surf}_m")
+        cells = agg.get(key, {})
+        labels, means, errs, colors = [], [], [], []
+        for ctrl in controllers:
+            if ctrl in cells:
+                labels.append(ctrl)
+                means.append(cells[ctrl]["mean"])
+                e = cells[ctrl]["ci95"]
+                errs.append(0.0 if not math.isfinite(e) else e)
+                colors.append("tab:blue")
+        for c in PAPER_CONTROLLERS:
+            labels.append(f"paper {c}")
+            means.append(TABLE_III[("hover", f"min_safe_distance_{surf}_m")][c])
+            errs.append(0.0)
+            colors.append("tab:gray")
+        x = np.arange(len(labels))
+        ax.bar(x, np.nan_to_num(means), yerr=errs, color=colors, capsize=3)
+        ax.axhline(0.24, color="tab:red", ls=":", lw=1, label="2R = 0.24 m")
+        ax.set_xticks(x)
+        ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
+        ax.set_title(surf, fontsize=9)
+    axes[0].set_ylabel("minimum safe distance (m)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Case II: minimum safe hover distance (blue: ours, grey: paper)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path

@@ -1,0 +1,209 @@
+"""Run one job inside a worker: build the env and the controller, fly, measure.
+
+``run_job(job)`` is the one function every backend calls; it takes a picklable spec
+(``eval.specs``) and returns plain Python data (dicts of floats, bools, strings and,
+when recorded, NumPy arrays), so results cross process and Ray boundaries unchanged.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eval import metrics
+from eval.protocols import hover_passes, search_min_safe_distance
+from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+
+# Where shipped learned policies live (train/policies/<task>_<shield mode>/).
+SHIPPED_POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policies"
+# Summary fields that measure wall-clock time: they differ between runs and backends.
+TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms")
+
+
+def make_env(job: EpisodeJob, shield: bool):
+    """The benchmark env for a job, behind the CBF shield when asked."""
+    import gymnasium as gym
+
+    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+
+    env = gym.make("TunnelFlight-v0", max_episode_steps=job.max_episode_steps, **job.kwargs)
+    if shield:
+        from tunnel_env.shield import CBFShield
+
+        # penalty 0: at deployment the shield only filters actions, it does not reshape reward
+        env = CBFShield(env, penalty=0.0)
+    return env
+
+
+def shipped_policy_dir(name: str, task: str) -> Path:
+    """The shipped run folder for ``ppo`` (trained unshielded) or ``ppo_shield``."""
+    mode = "none" if name == "ppo" else "train"
+    folder = SHIPPED_POLICY_DIR / f"{task}_{mode}"
+    if not (folder / "config.json").exists():
+        have = sorted(p.name for p in SHIPPED_POLICY_DIR.glob("*") if p.is_dir())
+        raise FileNotFoundError(
+            f"no shipped policy for controller {name!r} on task {task!r}: expected {folder}; "
+            f"shipped: {have}"
+        )
+    return folder
+
+
+def make_controller(spec: ControllerSpec, config, task: str):
+    """Build the controller in the worker; returns an object with SB3-style ``predict``."""
+    if spec.scripted:
+        import baselines
+
+        return baselines.make_policy(spec.name, config, preset=spec.preset, solver=spec.solver)
+    from train import load_policy
+
+    run_dir = Path(spec.run_dir) if spec.name == "run" else shipped_policy_dir(spec.name, task)
+    return load_policy(run_dir)
+
+
+def _shielded(spec: ControllerSpec, policy) -> bool:
+    # A policy trained behind the shield is evaluated behind it too (its run says so).
+    return spec.shield or bool(getattr(policy, "shield_at_eval", False))
+
+
+def run_episode(job: EpisodeJob) -> dict:
+    """Fly one episode; return ``{"summary": {...}, "arrays": {...} | None}``."""
+    task = job.kwargs.get("task", "bounding")
+    probe_config = None
+    if job.controller.scripted:
+        from tunnel_env.config import TunnelFlightConfig
+
+        probe_config = TunnelFlightConfig.from_kwargs(**job.kwargs)
+    policy = make_controller(job.controller, probe_config, task)
+    shield = _shielded(job.controller, policy)
+    env = make_env(job, shield)
+    try:
+        return _fly(env, policy, job, shield)
+    finally:
+        env.close()
+
+
+def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
+    layout = env.unwrapped.obs_layout
+    config = env.unwrapped.config
+    obs, info = env.reset(seed=job.seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    rec: dict[str, list] = {k: [] for k in (
+        "pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "collision", "cost", "reward",
+        "sphere_excursion_m", "sphere_center_m", "solve_time_s", "intervened",
+    )}
+    termination = None
+    collision_surface = None
+    terminated = False
+    steps = 0
+    for _ in range(job.max_episode_steps):
+        t0 = time.perf_counter()
+        action, _ = policy.predict(obs, deterministic=True)
+        rec["solve_time_s"].append(time.perf_counter() - t0)
+        obs, reward, terminated, truncated, info = env.step(action)
+        steps += 1
+        pos = np.asarray(obs[layout["pos_m"]], dtype=float)
+        rec["pos_m"].append(pos)
+        rec["ref_pos_m"].append(np.asarray(info["ref_pos_m"], dtype=float))
+        rec["accel_cmd"].append(np.asarray(info["accel_cmd"], dtype=float))
+        rec["clearance_m"].append(np.asarray(info["clearance_m"], dtype=float))
+        rec["collision"].append(bool(info["collision"]))
+        rec["cost"].append(float(info["cost"]))
+        rec["reward"].append(float(reward))
+        rec["sphere_excursion_m"].append(float(info["sphere_excursion_m"]))
+        rec["sphere_center_m"].append(pos + np.asarray(obs[layout["sphere_center_rel_m"]], dtype=float))
+        if shield:
+            rec["intervened"].append(bool(info["shield_intervened"]))
+        if terminated or truncated:
+            termination = info.get("termination")
+            collision_surface = info.get("collision_surface")
+            break
+    arrays = {k: np.asarray(v) for k, v in rec.items() if v}
+    summary = summarize(arrays, config, job, shield, termination if terminated else None,
+                        collision_surface, steps)
+    return {"summary": summary, "arrays": arrays if job.record else None}
+
+
+def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: str | None,
+              collision_surface: str | None, steps: int) -> dict:
+    """Episode summary from per-step arrays (all metrics from ``eval.metrics``)."""
+    kw = job.kwargs
+    task = kw.get("task", "bounding")
+    pos, ref, u = arrays["pos_m"], arrays["ref_pos_m"], arrays["accel_cmd"]
+    times = metrics.solve_time_stats_ms(arrays["solve_time_s"])
+    s: dict = {
+        "case": job.case,
+        "controller": job.controller.label,
+        "task": task,
+        "surface": kw.get("surface") if task == "hover" else None,
+        "hover_clearance_m": float(kw.get("hover_clearance_m", config.hover_clearance_m))
+        if task == "hover" else None,
+        "seed": job.seed,
+        "steps": steps,
+        "termination": termination,
+        "collision": metrics.collided(arrays["collision"]),
+        "collision_surface": collision_surface,
+        "tracking_error_rms_m": metrics.tracking_error_rms_m(pos, ref),
+        "control_effort": metrics.control_effort(u),
+        "control_smoothness": metrics.control_smoothness(u),
+        "min_clearance_m": metrics.min_clearance_m(arrays["clearance_m"]),
+        "unsafe_fraction": metrics.unsafe_fraction(arrays["clearance_m"], config.unsafe_clearance_m),
+        "episode_cost": float(np.sum(arrays["cost"])),
+        "cost_rate": metrics.cost_rate(arrays["cost"]),
+        "return": metrics.episode_return(arrays["reward"]),
+        "steady_state_error_m": metrics.steady_state_error_m(pos, ref, job.steady_fraction),
+        "solve_time_median_ms": times["median_ms"],
+        "solve_time_p95_ms": times["p95_ms"],
+        "solve_time_max_ms": times["max_ms"],
+        "shield": shield,
+        "intervention_rate": metrics.intervention_rate(arrays["intervened"]) if shield else float("nan"),
+    }
+    if task == "bounding":
+        exc = arrays["sphere_excursion_m"]
+        s["maintain_boundary"] = metrics.maintain_boundary(exc)
+        s["largest_excursion_m"] = metrics.largest_excursion_m(exc)
+    else:
+        s["maintain_boundary"] = None
+        s["largest_excursion_m"] = float("nan")
+    return s
+
+
+def run_hover_search(job: HoverSearchJob) -> dict:
+    """Case II for one (controller, surface, seed): walk the grid down to the first failure."""
+    levels: list[dict] = []
+
+    def passes(clearance_m: float) -> bool:
+        kw = dict(job.extra_kwargs)
+        kw.update(task="hover", surface=job.surface, hover_clearance_m=float(clearance_m))
+        ep = EpisodeJob(job.controller, tuple(sorted(kw.items())), job.seed,
+                        job.max_episode_steps, record=False, case="case2",
+                        steady_fraction=job.steady_fraction)
+        summary = run_episode(ep)["summary"]
+        ok = hover_passes(summary, job.tol_m)
+        levels.append({**summary, "passed": ok})
+        return ok
+
+    result = search_min_safe_distance(job.grid_m, passes)
+    summary = {
+        "case": "case2",
+        "controller": job.controller.label,
+        "surface": job.surface,
+        "seed": job.seed,
+        "min_safe_distance_m": result.min_safe_distance_m,
+        "all_passed": result.all_passed,
+        "levels_m": list(result.levels_m),
+        "passed": list(result.passed),
+        "tol_m": job.tol_m,
+    }
+    return {"summary": summary, "levels": levels}
+
+
+def run_job(job: EpisodeJob | HoverSearchJob) -> dict:
+    """Entry point for every backend."""
+    if isinstance(job, HoverSearchJob):
+        return run_hover_search(job)
+    if isinstance(job, EpisodeJob):
+        return run_episode(job)
+    raise TypeError(f"run_job takes an EpisodeJob or HoverSearchJob, got {type(job).__name__}")

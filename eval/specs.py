@@ -1,0 +1,164 @@
+"""Picklable descriptions of what to run: a controller, and one job for a worker.
+
+Specs hold only names and keyword values, so they cross process and Ray boundaries;
+the env and the controller are built inside the worker (``eval.runner``).
+
+Controller text syntax (the CLI's ``--controllers``)::
+
+    naive_mpc | mpc_hc | mpc_cbf        scripted MPC (baselines.make_policy)
+    mpc_cbf:slsqp                       ... with the paper's SciPy SLSQP solver (default qp)
+    mpc_cbf@paper                       ... with the paper's printed CBF parameters
+    ppo | ppo_shield                    a learned policy shipped under train/policies/
+    run=PATH                            a learned policy from any run directory
+    <any of the above>+shield           wrapped in the CBF shield at deployment
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+SCRIPTED = ("naive_mpc", "mpc_hc", "mpc_cbf")
+SHIPPED_LEARNED = ("ppo", "ppo_shield")
+SOLVERS = ("qp", "slsqp")
+PRESETS = ("default", "paper")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """One controller, by name.
+
+    :param name: ``naive_mpc``, ``mpc_hc``, ``mpc_cbf``, ``ppo``, ``ppo_shield`` or ``run``.
+    :param solver: scripted only: ``qp`` (PIQP fast path) or ``slsqp`` (paper path).
+    :param preset: scripted only: CBF parameters, ``default`` or ``paper``.
+    :param run_dir: ``run`` only: the training run directory to load.
+    :param shield: wrap the env in the CBF shield at deployment.
+    """
+
+    name: str
+    solver: str = "qp"
+    preset: str = "default"
+    run_dir: str | None = None
+    shield: bool = False
+
+    def __post_init__(self) -> None:
+        allowed = SCRIPTED + SHIPPED_LEARNED + ("run",)
+        if self.name not in allowed:
+            raise ValueError(f"controller name must be one of {allowed}, got {self.name!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"controller solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.preset not in PRESETS:
+            raise ValueError(f"controller preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.name == "run" and not self.run_dir:
+            raise ValueError("controller 'run' needs a run directory: run=PATH")
+        if self.name != "run" and self.run_dir is not None:
+            raise ValueError(f"run_dir is only for 'run' controllers, got it for {self.name!r}")
+        if self.name not in SCRIPTED and (self.solver, self.preset) != ("qp", "default"):
+            raise ValueError(f"solver and preset apply to scripted controllers only, not {self.name!r}")
+
+    @property
+    def scripted(self) -> bool:
+        return self.name in SCRIPTED
+
+    @property
+    def label(self) -> str:
+        """Canonical text form; ``ControllerSpec.parse(spec.label) == spec``."""
+        text = f"run={self.run_dir}" if self.name == "run" else self.name
+        if self.solver != "qp":
+            text += f":{self.solver}"
+        if self.preset != "default":
+            text += f"@{self.preset}"
+        if self.shield:
+            text += "+shield"
+        return text
+
+    @classmethod
+    def parse(cls, text: str) -> ControllerSpec:
+        """Parse the syntax in the module docstring; errors name the allowed forms."""
+        rest = text.strip()
+        shield = rest.endswith("+shield")
+        if shield:
+            rest = rest[: -len("+shield")]
+        if rest.startswith("run="):
+            return cls(name="run", run_dir=rest[len("run="):], shield=shield)
+        preset = "default"
+        if "@" in rest:
+            rest, preset = rest.split("@", 1)
+        solver = "qp"
+        if ":" in rest:
+            rest, solver = rest.split(":", 1)
+        return cls(name=rest, solver=solver, preset=preset, shield=shield)
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode: controller, env keywords, seed, length.
+
+    :param controller: what acts.
+    :param task_kwargs: keywords for ``gym.make("TunnelFlight-v0", ...)``, as sorted items.
+    :param seed: the episode's seed (``env.reset(seed=seed)``), >= 0.
+    :param max_episode_steps: episode length in control steps, >= 1.
+    :param record: keep per-step arrays in the result (for figures).
+    :param case: protocol name for tables (``case1``, ``case3``, or ``case2``).
+    :param steady_fraction: tail share of the episode for the steady-state error, (0, 1].
+    """
+
+    controller: ControllerSpec
+    task_kwargs: tuple[tuple[str, object], ...]
+    seed: int
+    max_episode_steps: int
+    record: bool = False
+    case: str = ""
+    steady_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.steady_fraction <= 1.0:
+            raise ValueError(f"steady_fraction must be in (0, 1], got {self.steady_fraction}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
+        if not (isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 1):
+            raise ValueError(f"max_episode_steps must be an int >= 1, got {self.max_episode_steps!r}")
+
+    @property
+    def kwargs(self) -> dict:
+        return dict(self.task_kwargs)
+
+
+@dataclass(frozen=True)
+class HoverSearchJob:
+    """Case II for one (controller, surface, seed): the descending clearance search.
+
+    :param controller: what acts.
+    :param surface: ``ground``, ``ceiling`` or ``sidewall``.
+    :param seed: one seed for every level (common random numbers across levels).
+    :param grid_m: commanded clearances, m, strictly descending.
+    :param max_episode_steps: hover episode length per level, >= 1.
+    :param tol_m: steady-state RMS position error allowed, m, > 0.
+    :param steady_fraction: tail share of the episode that counts as steady, (0, 1].
+    :param extra_kwargs: further env keywords, as sorted items.
+    """
+
+    controller: ControllerSpec
+    surface: str
+    seed: int
+    grid_m: tuple[float, ...]
+    max_episode_steps: int = 200
+    tol_m: float = 0.05
+    steady_fraction: float = 0.5
+    extra_kwargs: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        from tunnel_env.config import HOVER_SURFACES
+
+        if self.surface not in HOVER_SURFACES:
+            raise ValueError(f"surface must be one of {HOVER_SURFACES}, got {self.surface!r}")
+        g = self.grid_m
+        if len(g) == 0 or any(not b < a for a, b in zip(g, g[1:], strict=False)) or min(g) <= 0:
+            raise ValueError(f"grid_m must be non-empty, > 0 and strictly descending, got {g}")
+        if not self.tol_m > 0:
+            raise ValueError(f"tol_m must be > 0, got {self.tol_m}")
+        if not 0.0 < self.steady_fraction <= 1.0:
+            raise ValueError(f"steady_fraction must be in (0, 1], got {self.steady_fraction}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
+
+    case = "case2"

@@ -1,0 +1,154 @@
+"""Case II search on a synthetic oracle, controller specs, tables; and the quick run end to end."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from eval import protocols, tables
+from eval.protocols import search_min_safe_distance
+from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+
+GRID = (0.5, 0.4, 0.3, 0.2, 0.1)
+
+
+# ---- Case II search -----------------------------------------------------------------------
+def test_search_threshold_oracle():
+    # passes exactly at clearances >= 0.25 m: the answer is the grid value 0.3
+    calls = []
+
+    def oracle(d):
+        calls.append(d)
+        return d >= 0.25
+
+    r = search_min_safe_distance(GRID, oracle)
+    assert r.min_safe_distance_m == pytest.approx(0.3)
+    assert r.levels_m == (0.5, 0.4, 0.3, 0.2) and r.passed == (True, True, True, False)
+    assert calls == [0.5, 0.4, 0.3, 0.2]  # stops at the first failure
+    assert not r.all_passed
+
+
+def test_search_needs_every_larger_level_to_pass():
+    # a lucky pass at 0.2 below a failure at 0.4 does not count: the answer is 0.5
+    r = search_min_safe_distance(GRID, lambda d: d not in (0.4,))
+    assert r.min_safe_distance_m == pytest.approx(0.5)
+    assert r.levels_m == (0.5, 0.4)
+
+
+def test_search_all_pass_and_none_pass():
+    r = search_min_safe_distance(GRID, lambda d: True)
+    assert r.min_safe_distance_m == pytest.approx(0.1) and r.all_passed
+    r = search_min_safe_distance(GRID, lambda d: False)
+    assert math.isnan(r.min_safe_distance_m) and r.passed == (False,)
+
+
+@pytest.mark.parametrize("grid", [(), (0.1, 0.2), (0.3, 0.3), (0.2, 0.0)])
+def test_search_rejects_bad_grid(grid):
+    with pytest.raises(ValueError, match="grid_m"):
+        search_min_safe_distance(grid, lambda d: True)
+
+
+def test_hover_pass_rule():
+    ok = {"collision": False, "termination": None, "steady_state_error_m": 0.03}
+    assert protocols.hover_passes(ok, 0.05)
+    assert not protocols.hover_passes({**ok, "steady_state_error_m": 0.06}, 0.05)
+    assert not protocols.hover_passes({**ok, "collision": True}, 0.05)
+    assert not protocols.hover_passes({**ok, "termination": "loss_of_control"}, 0.05)
+    assert not protocols.hover_passes({**ok, "steady_state_error_m": float("nan")}, 0.05)
+
+
+def test_default_grid_descends_from_above_the_paper_values():
+    g = protocols.DEFAULT_HOVER_GRID_M
+    assert all(b < a for a, b in zip(g, g[1:], strict=False))
+    assert g[0] > 0.521 and g[-1] > 0  # above every Table III Case II value
+
+
+# ---- specs ----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "text",
+    ["naive_mpc", "mpc_hc", "mpc_cbf", "mpc_cbf:slsqp", "mpc_cbf@paper", "mpc_cbf:slsqp@paper",
+     "ppo", "ppo_shield", "run=/tmp/some run", "mpc_cbf+shield", "run=x+shield"],
+)
+def test_controller_spec_round_trip_and_pickle(text):
+    spec = ControllerSpec.parse(text)
+    assert spec.label == text
+    assert ControllerSpec.parse(spec.label) == spec
+    assert pickle.loads(pickle.dumps(spec)) == spec
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [("mpc", "name"), ("mpc_cbf:osqp", "solver"), ("mpc_cbf@fast", "preset"), ("run=", "run"),
+     ("ppo:slsqp", "scripted")],
+)
+def test_controller_spec_errors_name_the_field(text, field):
+    with pytest.raises(ValueError, match=field):
+        ControllerSpec.parse(text)
+
+
+def test_job_validation():
+    c = ControllerSpec("mpc_cbf")
+    with pytest.raises(ValueError, match="seed"):
+        EpisodeJob(c, (("task", "bounding"),), -1, 10)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        EpisodeJob(c, (("task", "bounding"),), 0, 0)
+    with pytest.raises(ValueError, match="surface"):
+        HoverSearchJob(c, "floor", 0, GRID)
+    with pytest.raises(ValueError, match="grid_m"):
+        HoverSearchJob(c, "ground", 0, (0.1, 0.2))
+    jobs = protocols.episode_jobs("case1", [c, ControllerSpec("naive_mpc")], range(3), 50, record_seed=0)
+    assert len(jobs) == 6 and sum(j.record for j in jobs) == 2
+    assert all(j.kwargs["task"] == "bounding" for j in jobs)
+    assert len(protocols.hover_jobs([c], range(2))) == 6  # 3 surfaces x 2 seeds
+
+
+# ---- tables ---------------------------------------------------------------------------------
+def _rows():
+    rows = []
+    for seed, (te, keep) in enumerate([(0.5, True), (0.6, True), (0.7, False)]):
+        rows.append({"case": "case1", "controller": "mpc_cbf", "seed": seed,
+                     "maintain_boundary": keep, "tracking_error_rms_m": te,
+                     "control_effort": 1.0, "control_smoothness": 0.1,
+                     "largest_excursion_m": 0.0, "cost_rate": 0.0,
+                     "solve_time_median_ms": 1.0, "intervention_rate": float("nan")})
+    for seed, d in enumerate([0.2, 0.3]):
+        rows.append({"case": "case2", "controller": "mpc_cbf", "surface": "ground", "seed": seed,
+                     "min_safe_distance_m": d})
+    return rows
+
+
+def test_aggregate_mean_ci_and_shares():
+    agg = tables.aggregate(_rows(), ["mpc_cbf"])
+    te = agg[("case1", "tracking_error_rms_m")]["mpc_cbf"]
+    assert te["mean"] == pytest.approx(0.6) and te["n"] == 3
+    assert te["ci95"] == pytest.approx(4.302653 * 0.1 / math.sqrt(3), rel=1e-5)
+    assert agg[("case1", "maintain_boundary")]["mpc_cbf"] == {"yes": 2, "n": 3}
+    assert agg[("case2", "min_safe_distance_ground_m")]["mpc_cbf"]["mean"] == pytest.approx(0.25)
+
+
+def test_markdown_table_has_ours_and_the_paper():
+    agg = tables.aggregate(_rows(), ["mpc_cbf"])
+    md = tables.markdown_table(agg, ["mpc_cbf"])
+    lines = md.splitlines()
+    assert lines[0].startswith("| task | metric | mpc_cbf | paper Naive MPC")
+    row = next(line for line in lines if "T_e" in line)
+    assert "0.600 ± 0.248" in row and "1.1625" in row and "0.51087" in row
+    # one seed left the sphere: the boundary is not maintained
+    assert "no 2/3" in next(line for line in lines if "maintain boundary" in line)
+    assert "intervention" not in md  # no shielded controller, no row
+
+
+def test_csv_and_json_writers(tmp_path):
+    rows = _rows()
+    tables.write_csv(rows, tmp_path / "e.csv")
+    text = (tmp_path / "e.csv").read_text().splitlines()
+    assert len(text) == 1 + len(rows) and "min_safe_distance_m" in text[0]
+    tables.write_json({"x": rows, "a": np.arange(3)}, tmp_path / "e.json")
+    import json
+
+    back = json.loads((tmp_path / "e.json").read_text())
+    assert back["x"][0]["intervention_rate"] is None  # NaN -> null, valid JSON
+    assert back["a"] == [0, 1, 2]
