@@ -1,0 +1,223 @@
+"""Training pipeline: configuration, run directory, checkpoints, resume, loading.
+
+Runs train for a few thousand steps only (Pendulum-v1 for the pipeline itself, which
+is env-agnostic, and TunnelFlight for the integration with the shield).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from train import CheckpointError, TrainConfig, load_policy  # noqa: E402
+from train import run_dir as rd  # noqa: E402
+from train.__main__ import build_parser, main  # noqa: E402
+from train.config import config_from_args  # noqa: E402
+from train.evaluate import run_episodes, summarise  # noqa: E402
+from train.trainer import start_or_resume  # noqa: E402
+
+FAST = [
+    "--env-id", "Pendulum-v1", "--n-envs", "2", "--n-steps", "256", "--batch-size", "128",
+    "--n-epochs", "2", "--eval-freq", "1024", "--checkpoint-freq", "1024",
+    "--n-eval-episodes", "1", "--progress-bar", "false",
+]
+
+
+def _params(model) -> np.ndarray:
+    return np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+
+
+# ---- configuration ------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("shield", "sometimes", "shield must be one of"),
+        ("task", "loop", "task must be one of"),
+        ("total_timesteps", 0, r"total_timesteps must be an int in \[1"),
+        ("n_envs", 1000, r"n_envs must be an int in \[1, 256\]"),
+        ("gamma", 1.5, r"gamma must be in \(0, 1\]"),
+        ("learning_rate", -1.0, "learning_rate must be in"),
+        ("batch_size", 100, "must be divisible by batch_size"),
+        ("shield_penalty", 0.5, "shield_penalty only applies with shield='train'"),
+        ("net_arch", (64, 0), "net_arch must be positive ints"),
+    ],
+)
+def test_bad_config_names_the_field(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**{field: value})
+
+
+def test_shield_needs_tunnelflight():
+    with pytest.raises(ValueError, match="shield must be 'none' for env_id 'Pendulum-v1'"):
+        TrainConfig(env_id="Pendulum-v1", shield="train")
+
+
+def test_command_line_fills_the_dataclass():
+    args = build_parser().parse_args(
+        ["--run-dir", "x", "--task", "proximity", "--shield", "train", "--shield-penalty", "0.1",
+         "--net-arch", "32,16", "--env-kwargs", '{"wind": false}', "--normalize", "no"]
+    )
+    cfg = config_from_args(args)
+    assert cfg.task == "proximity" and cfg.shield == "train" and cfg.shield_penalty == 0.1
+    assert cfg.net_arch == (32, 16) and cfg.env_kwargs == {"wind": False} and cfg.normalize is False
+    assert cfg.seed == TrainConfig().seed  # untouched fields keep their defaults
+    assert TrainConfig.from_dict(json.loads(cfg.to_json())) == cfg
+
+
+def test_unknown_stored_key_is_an_error():
+    data = json.loads(TrainConfig().to_json())
+    data["learning_rat"] = 1e-3
+    with pytest.raises(ValueError, match="unknown training config key"):
+        TrainConfig.from_dict(data)
+
+
+def test_cli_rejects_bad_choice(capsys):
+    with pytest.raises(SystemExit):
+        main(["--run-dir", "x", "--shield", "maybe"])
+    assert "invalid choice" in capsys.readouterr().err
+
+
+# ---- atomic writes -----------------------------------------------------------------------
+def test_atomic_write_keeps_old_file_when_replace_fails(tmp_path, monkeypatch):
+    target = tmp_path / "f.json"
+    rd.atomic_write_json(target, {"v": 1})
+
+    def boom(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(OSError, match="disk full"):
+        rd.atomic_write_json(target, {"v": 2})
+    assert json.loads(target.read_text()) == {"v": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["f.json"]  # no temp file left behind
+
+
+# ---- the whole pipeline on Pendulum --------------------------------------------------------
+def test_train_save_load_resume_evaluate(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(FAST + ["--total-timesteps", "2048", "--seed", "3", "--run-dir", str(run)]) == 0
+    for name in ("config.json", "model.zip", "vecnormalize.pkl", "meta.json", "summary.json",
+                 "evaluations.json", "rollouts.json", "learning_curve.png"):
+        assert (run / name).is_file(), name
+    assert [s for s, _ in rd.list_checkpoints(run)] == [1024, 2048]
+    assert any((run / "tb").rglob("events.out.tfevents.*"))
+    evals = json.loads((run / "evaluations.json").read_text())
+    assert [e["num_timesteps"] for e in evals] == [1024, 2048]
+    assert json.loads((run / "config.json").read_text())["seed"] == 3
+
+    # Loaded policy = the model applied to normalised observations.
+    policy = load_policy(run)
+    assert policy.config.seed == 3 and not policy.shield_at_eval
+    obs = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -2.0]], dtype=np.float32)
+    act, state = policy.predict(obs)
+    ref, _ = policy.model.predict(policy.vecnorm.normalize_obs(obs), deterministic=True)
+    assert state is None and act.shape == (2, 1)
+    np.testing.assert_array_equal(act, ref)
+
+    env = policy.make_env()
+    stats = summarise(run_episodes(policy, env, 2, seed=0))
+    env.close()
+    assert stats["n_episodes"] == 2 and stats["mean_length"] == 200.0
+    assert np.isfinite(stats["mean_return"]) and stats["mean_cost"] is None
+
+    # A new run in the same folder is refused; resume extends and continues the count.
+    assert main(FAST + ["--total-timesteps", "2048", "--run-dir", str(run)]) == 2
+    assert "pass --resume" in capsys.readouterr().err
+    assert main(["--run-dir", str(run), "--resume", "--total-timesteps", "3072",
+                 "--progress-bar", "false"]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["resumed_from_step"] == 2048 and summary["num_timesteps"] == 3072
+    assert [s for s, _ in rd.list_checkpoints(run)] == [1024, 2048, 3072]
+    assert json.loads((run / "meta.json").read_text())["num_timesteps"] == 3072
+    assert load_policy(run).model.num_timesteps == 3072
+    evals = json.loads((run / "evaluations.json").read_text())
+    assert [e["num_timesteps"] for e in evals] == [1024, 2048, 3072]
+
+    # Resuming cannot silently change what the run is.
+    assert main(["--run-dir", str(run), "--resume", "--seed", "4"]) == 2
+    assert "cannot change ['seed'] when resuming" in capsys.readouterr().err
+
+
+def test_resume_from_interrupted_run_discards_later_history(tmp_path):
+    """Simulate a crash after the 1024 checkpoint: later checkpoints and entries vanish."""
+    run = tmp_path / "run"
+    assert main(FAST + ["--total-timesteps", "2048", "--run-dir", str(run)]) == 0
+    import shutil
+
+    shutil.rmtree(rd.checkpoint_dir(run, 2048))
+    (run / "model.zip").unlink()
+    summary = start_or_resume(None, run, resume=True, overrides={"progress_bar": False})
+    assert summary["resumed_from_step"] == 1024 and summary["num_timesteps"] == 2048
+    evals = json.loads((run / "evaluations.json").read_text())
+    assert [e["num_timesteps"] for e in evals] == [1024, 2048]  # the stale 2048 entry replaced
+
+
+def test_same_seed_same_policy(tmp_path):
+    args = FAST + ["--total-timesteps", "512", "--eval-freq", "100000", "--seed", "7"]
+    assert main(args + ["--run-dir", str(tmp_path / "a")]) == 0
+    assert main(args + ["--run-dir", str(tmp_path / "b")]) == 0
+    pa, pb = load_policy(tmp_path / "a"), load_policy(tmp_path / "b")
+    np.testing.assert_array_equal(_params(pa.model), _params(pb.model))
+    np.testing.assert_array_equal(pa.vecnorm.obs_rms.mean, pb.vecnorm.obs_rms.mean)
+
+
+# ---- missing and corrupt checkpoints ------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("corrupt") / "run"
+    assert main(FAST + ["--total-timesteps", "1024", "--run-dir", str(run)]) == 0
+    return run
+
+
+def _copy(run, tmp_path):
+    import shutil
+
+    dst = tmp_path / "copy"
+    shutil.copytree(run, dst)
+    return dst
+
+
+def test_corrupt_checkpoint_model_is_a_clear_error(small_run, tmp_path, capsys):
+    run = _copy(small_run, tmp_path)
+    model = rd.checkpoint_dir(run, 1024) / "model.zip"
+    data = bytearray(model.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    model.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match=r"model.zip is corrupt \(SHA-256"):
+        start_or_resume(None, run, resume=True, overrides={"total_timesteps": 2048})
+    assert main(["--run-dir", str(run), "--resume", "--total-timesteps", "2048"]) == 2
+    assert "corrupt" in capsys.readouterr().err
+
+
+def test_truncated_meta_and_garbage_zip_are_clear_errors(small_run, tmp_path):
+    run = _copy(small_run, tmp_path)
+    meta = rd.checkpoint_dir(run, 1024) / "meta.json"
+    meta.write_text(meta.read_text()[:20])
+    with pytest.raises(CheckpointError, match="checkpoint meta is corrupt"):
+        start_or_resume(None, run, resume=True, overrides={})
+    # A garbage model.zip whose checksum was (re)recorded: the loader names the file.
+    (run / "model.zip").write_bytes(b"not a zip")
+    m = json.loads((run / "meta.json").read_text())
+    m["files"]["model.zip"] = rd.sha256(b"not a zip")
+    (run / "meta.json").write_text(json.dumps(m))
+    with pytest.raises(CheckpointError, match=r"cannot load .*model.zip"):
+        load_policy(run)
+
+
+def test_missing_checkpoint_and_missing_run_are_clear_errors(small_run, tmp_path):
+    run = _copy(small_run, tmp_path)
+    import shutil
+
+    shutil.rmtree(run / "checkpoints")
+    with pytest.raises(CheckpointError, match="no complete checkpoint"):
+        start_or_resume(None, run, resume=True, overrides={})
+    with pytest.raises(CheckpointError, match="run config not found"):
+        load_policy(tmp_path / "nowhere")
+    (run / "model.zip").unlink()
+    with pytest.raises(CheckpointError, match="checkpoint file missing: .*model.zip"):
+        load_policy(run)
