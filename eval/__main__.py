@@ -19,6 +19,7 @@ from pathlib import Path
 
 from eval import protocols, tables
 from eval.backends import BACKENDS, run_jobs
+from eval.runner import learned_tasks
 from eval.specs import ControllerSpec
 
 PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
@@ -156,10 +157,16 @@ def evaluate(cfg: EvalConfig) -> dict:
     labels = [s.label for s in specs]
     seeds = range(cfg.seed_start, cfg.seed_start + cfg.seeds)
     jobs: list = []
+    skipped: list[str] = []
     for case in ("case1", "case3"):
-        if case in cfg.cases:
-            jobs += protocols.episode_jobs(case, specs, seeds, cfg.steps,
-                                           record_seed=cfg.seed_start, extra_kwargs=cfg.env_kwargs)
+        if case not in cfg.cases:
+            continue
+        task = protocols.CASE_TASK[case]
+        # a learned controller runs only on the task it was trained for
+        case_specs = [s for s in specs if s.scripted or task in learned_tasks(s)]
+        skipped += [f"{s.label} ({case}: no policy for {task})" for s in specs if s not in case_specs]
+        jobs += protocols.episode_jobs(case, case_specs, seeds, cfg.steps,
+                                       record_seed=cfg.seed_start, extra_kwargs=cfg.env_kwargs)
     if "case2" in cfg.cases:
         # Learned policies were trained for Case I/III; Case II is for the scripted ones.
         hover_specs = [s for s in specs if s.scripted]
@@ -183,7 +190,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     levels = [lvl for r in results if "levels" in r for lvl in r["levels"]]
     return {"controllers": labels, "rows": rows, "levels": levels, "aggregate": agg,
             "table": tables.markdown_table(agg, labels), "tracks": tracks, "wall_s": wall_s,
-            "n_jobs": len(jobs)}
+            "n_jobs": len(jobs), "skipped": skipped}
 
 
 def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
@@ -243,6 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = config_from_args(args)
     res = evaluate(cfg)
     print(res["table"])
+    for note in res["skipped"]:
+        print(f"skipped: {note}")
     print(f"\n{res['n_jobs']} jobs in {res['wall_s']:.1f} s ({cfg.backend} backend)")
     if cfg.out is not None:
         out = write_results(cfg, res, argv)

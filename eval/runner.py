@@ -22,13 +22,13 @@ SHIPPED_POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policie
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms")
 
 
-def make_env(job: EpisodeJob, shield: bool):
+def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
     """The benchmark env for a job, behind the CBF shield when asked."""
     import gymnasium as gym
 
     import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
 
-    env = gym.make("TunnelFlight-v0", max_episode_steps=job.max_episode_steps, **job.kwargs)
+    env = gym.make("TunnelFlight-v0", max_episode_steps=max_episode_steps, **kwargs)
     if shield:
         from tunnel_env.shield import CBFShield
 
@@ -50,34 +50,51 @@ def shipped_policy_dir(name: str, task: str) -> Path:
     return folder
 
 
-def make_controller(spec: ControllerSpec, config, task: str):
-    """Build the controller in the worker; returns an object with SB3-style ``predict``."""
-    if spec.scripted:
-        import baselines
-
-        return baselines.make_policy(spec.name, config, preset=spec.preset, solver=spec.solver)
-    from train import load_policy
-
-    run_dir = Path(spec.run_dir) if spec.name == "run" else shipped_policy_dir(spec.name, task)
-    return load_policy(run_dir)
+def learned_run_dir(spec: ControllerSpec, task: str) -> Path:
+    """The run folder of a learned controller for a task."""
+    return Path(spec.run_dir) if spec.name == "run" else shipped_policy_dir(spec.name, task)
 
 
-def _shielded(spec: ControllerSpec, policy) -> bool:
-    # A policy trained behind the shield is evaluated behind it too (its run says so).
-    return spec.shield or bool(getattr(policy, "shield_at_eval", False))
+def learned_tasks(spec: ControllerSpec) -> set[str]:
+    """Tasks a learned controller has a policy for (a run is trained on one task)."""
+    import json
+
+    from tunnel_env.config import TASKS
+
+    if spec.name == "run":
+        cfg = Path(spec.run_dir) / "config.json"
+        if not cfg.exists():
+            raise FileNotFoundError(f"controller {spec.label!r}: no run config at {cfg}")
+        return {json.loads(cfg.read_text()).get("task", "bounding")}
+    mode = "none" if spec.name == "ppo" else "train"
+    return {t for t in TASKS if (SHIPPED_POLICY_DIR / f"{t}_{mode}" / "config.json").exists()}
 
 
 def run_episode(job: EpisodeJob) -> dict:
     """Fly one episode; return ``{"summary": {...}, "arrays": {...} | None}``."""
-    task = job.kwargs.get("task", "bounding")
-    probe_config = None
-    if job.controller.scripted:
-        from tunnel_env.config import TunnelFlightConfig
+    spec = job.controller
+    kwargs = job.kwargs
+    task = kwargs.get("task", "bounding")
+    if spec.scripted:
+        import baselines
 
-        probe_config = TunnelFlightConfig.from_kwargs(**job.kwargs)
-    policy = make_controller(job.controller, probe_config, task)
-    shield = _shielded(job.controller, policy)
-    env = make_env(job, shield)
+        env = make_env(kwargs, job.max_episode_steps, spec.shield)
+        policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
+                                       solver=spec.solver)
+        shield = spec.shield
+    else:
+        from train import load_policy
+
+        policy = load_policy(learned_run_dir(spec, task))
+        run_task = policy.config.task
+        if run_task != task:
+            raise ValueError(f"controller {spec.label!r} was trained for task {run_task!r}, "
+                             f"not {task!r}")
+        # the run's own env keywords (e.g. lookahead_steps) fix its observation size
+        kwargs = {**policy.config.env_kwargs, **kwargs, "randomize": False}
+        # a policy trained behind the shield is evaluated behind it too (its run says so)
+        shield = spec.shield or bool(policy.shield_at_eval)
+        env = make_env(kwargs, job.max_episode_steps, shield)
     try:
         return _fly(env, policy, job, shield)
     finally:
@@ -92,7 +109,7 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
         policy.reset()
     rec: dict[str, list] = {k: [] for k in (
         "pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "collision", "cost", "reward",
-        "sphere_excursion_m", "sphere_center_m", "solve_time_s", "intervened",
+        "sphere_excursion_m", "sphere_center_m", "solve_time_s", "intervened", "fallback",
     )}
     termination = None
     collision_surface = None
@@ -102,6 +119,9 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
         t0 = time.perf_counter()
         action, _ = policy.predict(obs, deterministic=True)
         rec["solve_time_s"].append(time.perf_counter() - t0)
+        diag = getattr(policy, "last_diagnostics", None)
+        if diag is not None:  # scripted MPC: did the solve fall back (shifted plan, brake)?
+            rec["fallback"].append(diag.get("fallback") is not None)
         obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
         pos = np.asarray(obs[layout["pos_m"]], dtype=float)
@@ -159,6 +179,7 @@ def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: 
         "solve_time_max_ms": times["max_ms"],
         "shield": shield,
         "intervention_rate": metrics.intervention_rate(arrays["intervened"]) if shield else float("nan"),
+        "fallback_rate": float(np.mean(arrays["fallback"])) if "fallback" in arrays else float("nan"),
     }
     if task == "bounding":
         exc = arrays["sphere_excursion_m"]
