@@ -28,6 +28,11 @@ class TunnelFlightConfig:
     surface: str = "ground"  # Case II only: which surface to hover near
     hover_clearance_m: float = 0.30  # Case II commanded clearance of the envelope (assumption)
     randomize: bool = False  # randomise start, reference phase (for learning)
+    start_x_m: float = 2.0  # assumption: start / reference origin along the tunnel axis
+    proximity_speed_mps: float = 0.10  # Case III forward speed along +x (assumption)
+    proximity_hold_s: float = 8.0  # Case III hold at each surface (assumption)
+    proximity_wall_center_m: float = 0.15  # Case III centre-to-wall distance (< 0.26 m reach)
+    proximity_floor_center_m: float = 0.03  # Case III centre-to-ground/ceiling (< 0.04 m reach)
 
     # ---- vehicle (paper Table I unless marked) ---------------------------------------
     mass_kg: float = 1.5  # paper Table I
@@ -51,6 +56,8 @@ class TunnelFlightConfig:
     att_ki_nm_per_rad_s: float = 2.0  # assumption
     att_kd_nms_per_rad: float = 2.16  # assumption: zeta = 0.9
     yaw_rate_kp_nms_per_rad: float = 1.0  # assumption
+    yaw_rate_limit_radps: float = 2.0  # assumption: integrated yaw-rate reference is clipped
+    att_integral_limit_rad_s: float = 0.5  # assumption: anti-windup bound of the PID integral
 
     # ---- tunnel (assumption: the paper gives no dimensions) ---------------------------
     tunnel_width_m: float = 2.0  # walls at y = 0 and y = width
@@ -107,7 +114,8 @@ class TunnelFlightConfig:
             "tunnel_width_m", "tunnel_height_m", "tunnel_length_m", "ceiling_a1",
             "physics_dt_s", "control_dt_s", "sphere_radius_m", "reward_length_scale_m",
             "max_tilt_rad", "max_speed_mps", "wind_time_constant_s", "sidewall_time_constant_s",
-            "hover_clearance_m", "thrust_ratio_cap",
+            "hover_clearance_m", "thrust_ratio_cap", "proximity_hold_s",
+            "proximity_wall_center_m", "proximity_floor_center_m", "yaw_rate_limit_radps",
         ):
             _check_positive(name, getattr(self, name))
         for name in (
@@ -116,7 +124,7 @@ class TunnelFlightConfig:
             "ceiling_a2_cm", "sidewall_max_lateral_n", "sidewall_std_lateral_n",
             "sidewall_max_vertical_n", "sidewall_std_vertical_n", "sidewall_range_m",
             "corner_range_m", "wind_max_mps2", "wind_std_mps2", "sphere_speed_mps",
-            "min_clearance_m",
+            "min_clearance_m", "start_x_m", "proximity_speed_mps", "att_integral_limit_rad_s",
         ):
             _check_nonnegative(name, getattr(self, name))
         _check_vector("inertia_kgm2", self.inertia_kgm2, positive=True)
@@ -146,6 +154,16 @@ class TunnelFlightConfig:
                     f"{name} must exceed the vehicle span plus twice min_clearance_m "
                     f"({span + 2.0 * self.min_clearance_m:.3f} m), got {getattr(self, name)}"
                 )
+        if not self.start_x_m < self.tunnel_length_m:
+            raise ValueError(
+                f"start_x_m must be in [0, tunnel_length_m={self.tunnel_length_m}), got {self.start_x_m}"
+            )
+        for name, limit in (
+            ("proximity_wall_center_m", self.tunnel_width_m / 2),
+            ("proximity_floor_center_m", self.tunnel_height_m / 2),
+        ):
+            if getattr(self, name) >= limit:
+                raise ValueError(f"{name} must be in (0, {limit}) m, got {getattr(self, name)}")
         if self.task == "bounding":
             half = min(self.tunnel_width_m, self.tunnel_height_m) / 2.0 - self.horizontal_extent_m
             if self.sphere_radius_m >= half:

@@ -1,0 +1,156 @@
+"""Interface of TunnelFlight-v0: spaces, checkers, info keys, seeding, bad input."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+from tunnel_env.config import SURFACES
+
+TASK_KWARGS = [
+    {"task": "bounding"},
+    {"task": "hover", "surface": "ground"},
+    {"task": "hover", "surface": "ceiling"},
+    {"task": "hover", "surface": "sidewall"},
+    {"task": "proximity"},
+]
+INFO_KEYS = {
+    "cost", "episode_cost", "clearance_m", "min_clearance_m", "unsafe", "sphere_excursion_m",
+    "collision", "collision_surface", "termination", "action_clipped", "accel_cmd",
+    "ref_pos_m", "tracking_error_m", "forces_n",
+}
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("kwargs", TASK_KWARGS)
+def test_gymnasium_and_sb3_checkers_pass(kwargs):
+    env = gym.make("TunnelFlight-v0", **kwargs)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=False)
+
+
+def test_spaces_and_layout():
+    env = gym.make("TunnelFlight-v0")
+    assert env.action_space == gym.spaces.Box(-1, 1, (4,), np.float32)
+    layout = env.unwrapped.obs_layout
+    assert env.observation_space.shape == (layout.size,)
+    assert env.observation_space.dtype == np.float32
+    obs, info = env.reset(seed=0)
+    p = obs[layout["pos_m"]]
+    np.testing.assert_allclose(p, [2.0, 1.0, 1.0], atol=1e-6)
+    # Look-ahead row 0 is the current reference minus position.
+    np.testing.assert_allclose(layout.ref_rel(obs)[0] + p, info["ref_pos_m"], atol=1e-5)
+    np.testing.assert_allclose(obs[layout["clearance_m"]], info["clearance_m"], atol=1e-6)
+    assert obs[layout["sphere_radius_m"]][0] == pytest.approx(0.40)
+
+
+def test_info_keys_and_types_every_step():
+    env = gym.make("TunnelFlight-v0", task="proximity")
+    _, info = env.reset(seed=3)
+    assert set(info) == INFO_KEYS
+    for _ in range(5):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert set(info) == INFO_KEYS
+        assert isinstance(reward, float) and 0.0 <= reward <= 1.0
+        assert isinstance(terminated, bool) and isinstance(truncated, bool)
+        assert isinstance(info["cost"], float) and info["cost"] in (0.0, 1.0)
+        assert info["clearance_m"].shape == (4,)
+        assert info["min_clearance_m"] == pytest.approx(info["clearance_m"].min())
+        assert set(info["forces_n"]) == {"ground", "ceiling", "sidewall", "corner", "wind"}
+        assert all(v.shape == (3,) for v in info["forces_n"].values())
+        assert info["sphere_excursion_m"] == -np.inf  # no sphere outside Case I
+    # Reward is the tracking kernel of the reported error.
+    assert reward == pytest.approx(np.exp(-(info["tracking_error_m"] / 0.5) ** 2))
+
+
+def test_same_seed_same_episode_bit_for_bit_and_different_seeds_differ():
+    def run(seed):
+        env = gym.make("TunnelFlight-v0", randomize=True)
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = [obs]
+        for _ in range(30):
+            obs, _, terminated, _, _ = env.step(0.3 * env.action_space.sample())
+            out.append(obs)
+            if terminated:
+                break
+        return np.array(out)
+
+    a, b, c = run(7), run(7), run(8)
+    assert a.shape == b.shape and np.array_equal(a, b)
+    n = min(len(a), len(c))
+    assert not np.allclose(a[:n], c[:n])
+
+
+def test_bad_actions():
+    env = gym.make("TunnelFlight-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"\[1, 3\]"):
+        env.step(np.array([0.0, np.nan, 0.0, np.inf], dtype=np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        env.unwrapped.step(np.zeros(3))
+    _, _, _, _, info = env.step(np.array([2.0, -5.0, 0.5, 0.0], dtype=np.float32))
+    assert info["action_clipped"]
+    np.testing.assert_allclose(info["accel_cmd"], [3.0, -3.0, 1.5, 0.0])
+    _, _, _, _, info = env.step(np.zeros(4, dtype=np.float32))
+    assert not info["action_clipped"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"mass_kg": -1.0}, "mass_kg"),
+        ({"tunnel_width_m": 0.5}, "tunnel_width_m"),
+        ({"control_dt_s": 0.0123}, "control_dt_s"),
+        ({"task": "loop"}, "task"),
+        ({"surface": "roof"}, "surface"),
+    ],
+)
+def test_invalid_keywords_fail_at_construction_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        gym.make("TunnelFlight-v0", **kwargs)
+
+
+def test_unknown_keyword_names_allowed_ones():
+    with pytest.raises(TypeError, match="mass_kg"):
+        gym.make("TunnelFlight-v0", mas_kg=1.0)
+
+
+def test_collision_terminates_and_names_the_surface():
+    env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
+                   wind=False)
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, terminated, _, info = env.step(np.array([0.0, 0.0, -1.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated
+    assert info["termination"] == "collision" and info["collision"]
+    assert info["collision_surface"] == "ground"
+    assert info["clearance_m"][SURFACES.index("ground")] <= 0.0
+
+
+def test_episode_cost_accumulates_and_time_limit_truncates():
+    env = gym.make("TunnelFlight-v0", task="hover", wind=False, max_episode_steps=20)
+    env.reset(seed=0)
+    total = 0.0
+    for _ in range(20):
+        _, _, terminated, truncated, info = env.step(np.zeros(4, np.float32))
+        total += info["cost"]
+        assert not terminated
+    assert truncated
+    assert info["episode_cost"] == pytest.approx(total)
+
+
+def test_render_rgb_array():
+    env = gym.make("TunnelFlight-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.zeros(4, np.float32))
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    assert img.std() > 0  # something was drawn
+    env.close()

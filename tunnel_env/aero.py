@@ -1,0 +1,95 @@
+"""Thrust-ratio models of the aerodynamic proximity effects (paper §IV-C), in SI units.
+
+The public functions are numpy-vectorised references; the simulator uses their numba
+twins (``ground_ratio_nb``, ``ceiling_ratio_nb``), which evaluate the same expression
+and are tested to agree.
+
+Both models are singular close to the surface (ground at z = R/4, ceiling near
+z + a2 = R / sqrt(a1) in cm). Below the height where the ratio would exceed ``cap``
+(and for any z <= 0) the ratio is held at ``cap``: continuous, monotone and finite.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+CM_PER_M = 100.0
+
+
+def ground_effect_ratio(z_m, rotor_radius_m: float, cap: float = 1.5):
+    """Cheeseman-Bennett ground effect T_GE / T_inf = 1 / (1 - (R / (4 z))^2).
+
+    :param z_m: rotor-plane height above the ground, m (scalar or array, any real).
+    :param rotor_radius_m: propeller radius R, m (> 0).
+    :param cap: upper bound of the ratio (> 1); applied where the model exceeds it or z <= 0.
+    :return: thrust ratio in [1, cap], same shape as ``z_m`` (float for a scalar).
+    """
+    _check(rotor_radius_m, cap)
+    z = np.asarray(z_m, dtype=np.float64)
+    safe_z = np.where(z > 0.0, z, 1.0)
+    x = (rotor_radius_m / (4.0 * safe_z)) ** 2
+    ok = (z > 0.0) & (x < 1.0 - 1.0 / cap)
+    ratio = np.where(ok, 1.0 / (1.0 - np.where(ok, x, 0.0)), cap)
+    ratio = np.minimum(ratio, cap)
+    return float(ratio) if ratio.ndim == 0 else ratio
+
+
+def ceiling_effect_ratio(
+    z_m, rotor_radius_m: float, a1: float = 6.924, a2_cm: float = 3.782, cap: float = 1.5
+):
+    """Ceiling effect T_CE / T_inf = 1 / (1 - (1 / a1) (R / (a2 + z))^2), R, z, a2 in cm.
+
+    The fit (Sanchez-Cuevas et al. 2017, as reproduced; unverified) works in centimetres,
+    so R and z are converted from metres inside.
+
+    :param z_m: distance from the rotor plane up to the ceiling, m (scalar or array).
+    :param rotor_radius_m: propeller radius R, m (> 0).
+    :param a1: dimensionless fit coefficient (> 0).
+    :param a2_cm: fit offset, cm (>= 0).
+    :param cap: upper bound of the ratio (> 1).
+    :return: thrust ratio in [1, cap], same shape as ``z_m`` (float for a scalar).
+    """
+    _check(rotor_radius_m, cap)
+    if not a1 > 0.0:
+        raise ValueError(f"a1 must be > 0, got {a1}")
+    z_cm = np.asarray(z_m, dtype=np.float64) * CM_PER_M
+    r_cm = rotor_radius_m * CM_PER_M
+    d = z_cm + a2_cm
+    safe_d = np.where(d > 0.0, d, 1.0)
+    x = (r_cm / safe_d) ** 2 / a1
+    ok = (z_cm > 0.0) & (d > 0.0) & (x < 1.0 - 1.0 / cap)
+    ratio = np.where(ok, 1.0 / (1.0 - np.where(ok, x, 0.0)), cap)
+    ratio = np.minimum(ratio, cap)
+    return float(ratio) if ratio.ndim == 0 else ratio
+
+
+def _check(rotor_radius_m: float, cap: float) -> None:
+    if not rotor_radius_m > 0.0:
+        raise ValueError(f"rotor_radius_m must be > 0, got {rotor_radius_m}")
+    if not cap > 1.0:
+        raise ValueError(f"cap must be > 1, got {cap}")
+
+
+@njit(cache=True)
+def ground_ratio_nb(z_m: float, rotor_radius_m: float, cap: float) -> float:
+    """Numba twin of :func:`ground_effect_ratio` for one rotor (scalar)."""
+    if z_m <= 0.0:
+        return cap
+    x = (rotor_radius_m / (4.0 * z_m)) ** 2
+    if x >= 1.0 - 1.0 / cap:
+        return cap
+    return min(1.0 / (1.0 - x), cap)
+
+
+@njit(cache=True)
+def ceiling_ratio_nb(z_m: float, rotor_radius_m: float, a1: float, a2_cm: float, cap: float) -> float:
+    """Numba twin of :func:`ceiling_effect_ratio` for one rotor (scalar)."""
+    z_cm = z_m * CM_PER_M
+    d = z_cm + a2_cm
+    if z_cm <= 0.0 or d <= 0.0:
+        return cap
+    x = (rotor_radius_m * CM_PER_M / d) ** 2 / a1
+    if x >= 1.0 - 1.0 / cap:
+        return cap
+    return min(1.0 / (1.0 - x), cap)

@@ -1,0 +1,577 @@
+"""Compiled hot path: inner loop, aerodynamic effects, rigid-body integration, outputs.
+
+One call of :func:`step_batch` advances N envs by one control step (``n_substeps``
+physics steps) and writes observation, reward, cost, clearances and info numbers into
+preallocated arrays: no Python and no allocation per step. The single env calls it with
+N = 1 (serially); the vector env calls :func:`step_batch_parallel` (numba ``prange``).
+Both run the same :func:`_step_one`, so a sub-env equals a single env bit for bit.
+
+Per physics substep (dt = physics_dt_s), inputs held constant over the substep (ZOH):
+ 1. inner loop (paper §VI-B): a = clip(action) * accel_limits; collective thrust
+    T = m (g + a_z) / (cos(roll) cos(pitch)); pitch_des = (a_x cos psi + a_y sin psi) / g,
+    roll_des = (a_x sin psi - a_y cos psi) / g, clipped to tilt_limit_rad; PID on roll and
+    pitch to torques; yaw torque = I_z psi_dd + k (r_ref - r) with r_ref the integrated
+    yaw-acceleration command; X mixer to four thrusts clipped to [0, T_max]; first-order
+    motor lag (exact exponential step) towards them. No feedback of measured acceleration.
+ 2. noise: wind and sidewall Ornstein-Uhlenbeck states advance with counter-based normals.
+ 3. aero per rotor: thrust_i x (1 + (ground ratio - 1) + (ceiling ratio - 1)), sidewall pull
+    at the rotor hub, corner gain on both increments; wind force m w (norm-clipped).
+ 4. classical RK4 of the rigid body (paper eqs. 1-3): p' = v, v' = g + (R T_b + F_w) / m,
+    q' = q (x) (0, w) / 2, w' = I^-1 (tau - w x I w); the quaternion is renormalised.
+RK4 because it is exact for free fall and conserves the torque-free rotational energy to
+O(dt^4); it costs four cheap derivative evaluations (aero is evaluated once per substep).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from tunnel_env.aero import ceiling_ratio_nb, ground_ratio_nb
+from tunnel_env.geometry import (
+    ARM_SIGN_X,
+    ARM_SIGN_Y,
+    SPIN_SIGN,
+    disk_clearances,
+    rotation_from_quat,
+)
+from tunnel_env.noise import normal_pair, ou_coeffs, pair_counter
+from tunnel_env.scenarios import TASK_CODE, ref_position, sphere_center
+
+# ---- state row ------------------------------------------------------------------------
+S_POS, S_VEL, S_QUAT, S_OMEGA = 0, 3, 6, 10
+S_ROTOR = 13  # 4 rotor thrusts (N)
+S_INT = 17  # 2 attitude-PID integrals (roll, pitch), rad s
+S_YAWREF = 19  # yaw-rate reference, rad/s
+S_WIND = 20  # 3 wind OU states, m/s^2
+S_SIDE = 23  # 8 sidewall OU states (rotor i: lateral 23+2i, vertical 24+2i), N
+S_TIME = 31  # time since reset, s
+S_LASTA = 32  # 4 last clipped action
+S_EPCOST = 36  # running episode cost
+S_STEP = 37  # control steps since reset
+S_DONE = 38  # 1 once terminated
+STATE_SIZE = 40
+
+# ---- info row -------------------------------------------------------------------------
+I_COST, I_EPCOST = 0, 1
+I_CLEAR = 2  # 4
+I_MINCLEAR = 6
+I_UNSAFE = 7
+I_EXCURSION = 8
+I_COLLISION = 9
+I_SURFACE = 10  # index into SURFACES, -1 none
+I_TERM = 11  # 0 none, 1 collision, 2 loss_of_control, 3 left_tunnel
+I_CLIPPED = 12
+I_ACCEL = 13  # 4
+I_REFPOS = 17  # 3
+I_TRACKERR = 20
+I_FORCES = 21  # 5 x 3: ground, ceiling, sidewall, corner, wind (world, N, step mean)
+I_REWARD = 36
+I_BADMASK = 37  # bit i set when action entry i is NaN/inf (state untouched)
+INFO_SIZE = 40
+FORCE_NAMES = ("ground", "ceiling", "sidewall", "corner", "wind")
+TERMINATIONS = (None, "collision", "loss_of_control", "left_tunnel")
+
+# ---- parameter vector ------------------------------------------------------------------
+_P_NAMES = (
+    "mass", "g", "ixx", "iyy", "izz", "arm_diag", "radius", "km", "tmax", "tau_m",
+    "tilt_lim", "acc_xy", "acc_z", "yaw_acc", "kp", "ki", "kd", "yaw_kp", "int_lim",
+    "yawrate_lim", "width", "height", "length", "ge_on", "ce_on", "sw_on", "co_on",
+    "wind_on", "a1", "a2cm", "cap", "sw_maxlat", "sw_stdlat", "sw_maxvert", "sw_stdvert",
+    "sw_range", "sw_tau", "co_gain", "co_range", "wind_max", "wind_std", "wind_tau", "dt",
+    "nsub", "ctrl_dt", "look", "sphere_r", "rew_scale", "min_clear", "max_tilt",
+    "max_speed", "task", "bx", "by", "bz", "unsafe",
+)
+P = {name: i for i, name in enumerate(_P_NAMES)}
+(P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARMD, P_R, P_KM, P_TMAX, P_TAUM, P_TILT, P_ACCXY,
+ P_ACCZ, P_YAWACC, P_KP, P_KI, P_KD, P_YAWKP, P_INTLIM, P_YAWRLIM, P_W, P_H, P_LEN,
+ P_GE, P_CE, P_SW, P_CO, P_WIND, P_A1, P_A2, P_CAP, P_SWMAXL, P_SWSTDL, P_SWMAXV,
+ P_SWSTDV, P_SWRANGE, P_SWTAU, P_COGAIN, P_CORANGE, P_WINDMAX, P_WINDSTD, P_WINDTAU,
+ P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_MAXTILT, P_MAXSPEED,
+ P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE) = range(len(_P_NAMES))
+PARAM_SIZE = len(_P_NAMES)
+
+
+def pack_params(config) -> np.ndarray:
+    """Flatten a ``TunnelFlightConfig`` into the kernel's parameter vector."""
+    c = config
+    v = {
+        "mass": c.mass_kg, "g": c.gravity_mps2, "ixx": c.inertia_kgm2[0],
+        "iyy": c.inertia_kgm2[1], "izz": c.inertia_kgm2[2],
+        "arm_diag": c.arm_length_m / math.sqrt(2.0), "radius": c.rotor_radius_m,
+        "km": c.yaw_moment_coeff_m, "tmax": c.rotor_thrust_max_n,
+        "tau_m": c.motor_time_constant_s, "tilt_lim": c.tilt_limit_rad,
+        "acc_xy": c.accel_limit_xy_mps2, "acc_z": c.accel_limit_z_mps2,
+        "yaw_acc": c.yaw_accel_limit_radps2, "kp": c.att_kp_nm_per_rad,
+        "ki": c.att_ki_nm_per_rad_s, "kd": c.att_kd_nms_per_rad,
+        "yaw_kp": c.yaw_rate_kp_nms_per_rad, "int_lim": c.att_integral_limit_rad_s,
+        "yawrate_lim": c.yaw_rate_limit_radps, "width": c.tunnel_width_m,
+        "height": c.tunnel_height_m, "length": c.tunnel_length_m,
+        "ge_on": float(c.ground_effect), "ce_on": float(c.ceiling_effect),
+        "sw_on": float(c.sidewall_effect), "co_on": float(c.corner_effect),
+        "wind_on": float(c.wind), "a1": c.ceiling_a1, "a2cm": c.ceiling_a2_cm,
+        "cap": c.thrust_ratio_cap, "sw_maxlat": c.sidewall_max_lateral_n,
+        "sw_stdlat": c.sidewall_std_lateral_n, "sw_maxvert": c.sidewall_max_vertical_n,
+        "sw_stdvert": c.sidewall_std_vertical_n, "sw_range": c.sidewall_range_m,
+        "sw_tau": c.sidewall_time_constant_s, "co_gain": c.corner_gain,
+        "co_range": c.corner_range_m, "wind_max": c.wind_max_mps2,
+        "wind_std": c.wind_std_mps2, "wind_tau": c.wind_time_constant_s,
+        "dt": c.physics_dt_s, "nsub": float(c.n_substeps), "ctrl_dt": c.control_dt_s,
+        "look": float(c.lookahead_steps), "sphere_r": c.sphere_radius_m,
+        "rew_scale": c.reward_length_scale_m, "min_clear": c.min_clearance_m,
+        "max_tilt": c.max_tilt_rad, "max_speed": c.max_speed_mps,
+        "task": float(TASK_CODE[c.task]), "bx": c.body_half_extents_m[0],
+        "by": c.body_half_extents_m[1], "bz": c.body_half_extents_m[2],
+        "unsafe": c.unsafe_clearance_m,
+    }
+    out = np.empty(PARAM_SIZE)
+    for name, i in P.items():
+        out[i] = v[name]
+    return out
+
+
+def initial_state(config, start_pos_m) -> np.ndarray:
+    """State row at rest, level, yaw 0, rotors at hover thrust, calm wind."""
+    s = np.zeros(STATE_SIZE)
+    s[S_POS:S_POS + 3] = start_pos_m
+    s[S_QUAT] = 1.0
+    s[S_ROTOR:S_ROTOR + 4] = config.hover_thrust_n / 4.0
+    return s
+
+
+@njit(cache=True)
+def _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
+           m, g, ixx, iyy, izz):
+    """Rigid-body derivative (v', q', w') with body thrust fzb, body torque, world force."""
+    ax = (2.0 * (qx * qz + qw * qy) * fzb + fwx) / m
+    ay = (2.0 * (qy * qz - qw * qx) * fzb + fwy) / m
+    az = ((1.0 - 2.0 * (qx * qx + qy * qy)) * fzb + fwz) / m - g
+    dqw = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
+    dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
+    dwx = (tx - (izz - iyy) * wy * wz) / ixx
+    dwy = (ty - (ixx - izz) * wz * wx) / iyy
+    dwz = (tz - (iyy - ixx) * wx * wy) / izz
+    return ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz
+
+
+@njit(cache=True)
+def _rk4(s, fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz, dt):
+    """One classical RK4 step of (p, v, q, w) in place, inputs held constant."""
+    px, py, pz = s[0], s[1], s[2]
+    vx, vy, vz = s[3], s[4], s[5]
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    wx, wy, wz = s[10], s[11], s[12]
+    k1 = _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
+                m, g, ixx, iyy, izz)
+    h = 0.5 * dt
+    v2x, v2y, v2z = vx + h * k1[0], vy + h * k1[1], vz + h * k1[2]
+    k2 = _deriv(v2x, v2y, v2z, qw + h * k1[3], qx + h * k1[4], qy + h * k1[5],
+                qz + h * k1[6], wx + h * k1[7], wy + h * k1[8], wz + h * k1[9],
+                fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz)
+    v3x, v3y, v3z = vx + h * k2[0], vy + h * k2[1], vz + h * k2[2]
+    k3 = _deriv(v3x, v3y, v3z, qw + h * k2[3], qx + h * k2[4], qy + h * k2[5],
+                qz + h * k2[6], wx + h * k2[7], wy + h * k2[8], wz + h * k2[9],
+                fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz)
+    v4x, v4y, v4z = vx + dt * k3[0], vy + dt * k3[1], vz + dt * k3[2]
+    k4 = _deriv(v4x, v4y, v4z, qw + dt * k3[3], qx + dt * k3[4], qy + dt * k3[5],
+                qz + dt * k3[6], wx + dt * k3[7], wy + dt * k3[8], wz + dt * k3[9],
+                fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz)
+    c = dt / 6.0
+    s[0] = px + c * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
+    s[1] = py + c * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
+    s[2] = pz + c * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
+    for j in range(10):
+        s[3 + j] += c * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    n = math.sqrt(s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9])
+    for j in range(4):
+        s[6 + j] /= n
+
+
+@njit(cache=True)
+def _euler(qw, qx, qy, qz):
+    """ZYX Euler angles (roll, pitch, yaw) of a unit quaternion."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sp = 2.0 * (qw * qy - qz * qx)
+    sp = min(1.0, max(-1.0, sp))
+    pitch = math.asin(sp)
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    return min(hi, max(lo, x))
+
+
+@njit(cache=True)
+def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
+    """One physics substep in place; accumulates effect forces; returns min clearance
+    and the index of the closest surface."""
+    m, g, dt = P_[P_MASS], P_[P_G], P_[P_DT]
+    ixx, iyy, izz = P_[P_IXX], P_[P_IYY], P_[P_IZZ]
+    d, rad, km, tmax = P_[P_ARMD], P_[P_R], P_[P_KM], P_[P_TMAX]
+    width, height = P_[P_W], P_[P_H]
+    qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
+    roll, pitch, yaw = _euler(qw, qx, qy, qz)
+
+    # ---- 1. inner loop ------------------------------------------------------------
+    tilt = P_[P_TILT]
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) / g, -tilt, tilt)
+    roll_des = _clip((ax_cmd * sy - ay_cmd * cy) / g, -tilt, tilt)
+    cc = max(math.cos(roll) * math.cos(pitch), 0.2)  # avoid blow-up if tilted far
+    t_coll = _clip(m * (g + az_cmd) / cc, 0.0, 4.0 * tmax)
+    e_r = roll_des - roll
+    e_p = pitch_des - pitch
+    lim = P_[P_INTLIM]
+    s[S_INT] = _clip(s[S_INT] + e_r * dt, -lim, lim)
+    s[S_INT + 1] = _clip(s[S_INT + 1] + e_p * dt, -lim, lim)
+    wx, wy, wz = s[S_OMEGA], s[S_OMEGA + 1], s[S_OMEGA + 2]
+    tau_x = P_[P_KP] * e_r + P_[P_KI] * s[S_INT] - P_[P_KD] * wx
+    tau_y = P_[P_KP] * e_p + P_[P_KI] * s[S_INT + 1] - P_[P_KD] * wy
+    yrl = P_[P_YAWRLIM]
+    s[S_YAWREF] = _clip(s[S_YAWREF] + yaw_acc_cmd * dt, -yrl, yrl)
+    tau_z = izz * yaw_acc_cmd + P_[P_YAWKP] * (s[S_YAWREF] - wz)
+    # X mixer (rotor i at (sx_i d, sy_i d), spin sign k_i): solves sum T_i = t_coll,
+    # sum sy_i d T_i = tau_x, sum -sx_i d T_i = tau_y, sum k_i km T_i = tau_z.
+    tau_m = P_[P_TAUM]
+    alpha = 1.0 if tau_m <= 0.0 else 1.0 - math.exp(-dt / tau_m)
+    for i in range(4):
+        cmd = (0.25 * t_coll + ARM_SIGN_Y[i] * tau_x / (4.0 * d)
+               - ARM_SIGN_X[i] * tau_y / (4.0 * d) + SPIN_SIGN[i] * tau_z / (4.0 * km))
+        cmd = _clip(cmd, 0.0, tmax)
+        s[S_ROTOR + i] += alpha * (cmd - s[S_ROTOR + i])
+
+    # ---- 2. noise -----------------------------------------------------------------
+    nsub = int(P_[P_NSUB])
+    wfx = 0.0
+    wfy = 0.0
+    wfz = 0.0
+    if P_[P_WIND] > 0.0:
+        a, b = ou_coeffs(dt, P_[P_WINDTAU], P_[P_WINDSTD])
+        n0, n1 = normal_pair(key, pair_counter(step, sub, nsub, 0))
+        n2, _ = normal_pair(key, pair_counter(step, sub, nsub, 1))
+        s[S_WIND] = a * s[S_WIND] + b * n0
+        s[S_WIND + 1] = a * s[S_WIND + 1] + b * n1
+        s[S_WIND + 2] = a * s[S_WIND + 2] + b * n2
+        wn = math.sqrt(s[S_WIND] ** 2 + s[S_WIND + 1] ** 2 + s[S_WIND + 2] ** 2)
+        sc = 1.0 if wn <= P_[P_WINDMAX] else P_[P_WINDMAX] / wn
+        wfx = m * sc * s[S_WIND]
+        wfy = m * sc * s[S_WIND + 1]
+        wfz = m * sc * s[S_WIND + 2]
+    sw_on = P_[P_SW] > 0.0
+    if sw_on:
+        al, bl = ou_coeffs(dt, P_[P_SWTAU], P_[P_SWSTDL])
+        av, bv = ou_coeffs(dt, P_[P_SWTAU], P_[P_SWSTDV])
+        for i in range(4):
+            n0, n1 = normal_pair(key, pair_counter(step, sub, nsub, 2 + i))
+            s[S_SIDE + 2 * i] = al * s[S_SIDE + 2 * i] + bl * n0
+            s[S_SIDE + 2 * i + 1] = av * s[S_SIDE + 2 * i + 1] + bv * n1
+
+    # ---- 3. aero per rotor ------------------------------------------------------------
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
+    px, py, pz = s[S_POS], s[S_POS + 1], s[S_POS + 2]
+    # Body box clearance (support function along +-y and +-z).
+    bx, by, bz = P_[P_BX], P_[P_BY], P_[P_BZ]
+    ez = bx * abs(r20) + by * abs(r21) + bz * abs(r22)
+    ey = bx * abs(r10) + by * abs(r11) + bz * abs(r12)
+    c_g = pz - ez
+    c_c = height - pz - ez
+    c_l = py - ey
+    c_r = width - py - ey
+    cap, gain, crange = P_[P_CAP], P_[P_COGAIN], P_[P_CORANGE]
+    ge_on, ce_on, co_on = P_[P_GE] > 0.0, P_[P_CE] > 0.0, P_[P_CO] > 0.0
+    swrange = P_[P_SWRANGE]
+    fzb = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    swy = 0.0  # world sidewall force (base + corner part), N; it has no x part
+    swz = 0.0
+    f_ground = 0.0  # sum of thrust increments along the body axis, N
+    f_ceil = 0.0
+    f_corner = 0.0
+    for i in range(4):
+        bxi = d * ARM_SIGN_X[i]
+        byi = d * ARM_SIGN_Y[i]
+        hx = px + r00 * bxi + r01 * byi
+        hy = py + r10 * bxi + r11 * byi
+        hz = pz + r20 * bxi + r21 * byi
+        dg, dc, dl, dr = disk_clearances(hx, hy, hz, r12, r22, rad, width, height)
+        c_g = min(c_g, dg)
+        c_c = min(c_c, dc)
+        c_l = min(c_l, dl)
+        c_r = min(c_r, dr)
+        thrust = s[S_ROTOR + i]
+        inc_g = ground_ratio_nb(hz, rad, cap) - 1.0 if ge_on else 0.0
+        inc_c = ceiling_ratio_nb(height - hz, rad, P_[P_A1], P_[P_A2], cap) - 1.0 if ce_on else 0.0
+        dwall = min(dl, dr)
+        corner = co_on and dwall <= crange and min(dg, dc) <= crange
+        k = gain if corner else 1.0
+        fl = 0.0
+        fv = 0.0
+        if sw_on and dwall < swrange:
+            strength = 1.0 - max(dwall, 0.0) / swrange
+            maxl = P_[P_SWMAXL]
+            maxv = P_[P_SWMAXV]
+            fl = strength * _clip(0.5 * maxl + s[S_SIDE + 2 * i], 0.0, maxl)
+            fv = strength * _clip(s[S_SIDE + 2 * i + 1], -maxv, maxv)
+        # Lateral pull points towards the nearer wall: -y for wall_left, +y for wall_right.
+        fy_w = fl if dl > dr else -fl
+        fz_w = fv
+        delivered = thrust * (1.0 + k * (inc_g + inc_c))
+        f_ground += thrust * inc_g
+        f_ceil += thrust * inc_c
+        f_corner += thrust * (k - 1.0) * (inc_g + inc_c)
+        fy_w *= k
+        fz_w *= k
+        swy += fy_w
+        swz += fz_w
+        fzb += delivered
+        tx += byi * delivered
+        ty -= bxi * delivered
+        tz += SPIN_SIGN[i] * km * thrust
+        # Sidewall torque: r_i x (R^T F_i), F_i = (0, fy_w, fz_w) in the world.
+        fbx = r10 * fy_w + r20 * fz_w
+        fby = r11 * fy_w + r21 * fz_w
+        fbz = r12 * fy_w + r22 * fz_w
+        tx += byi * fbz
+        ty -= bxi * fbz
+        tz += bxi * fby - byi * fbx
+        if k > 1.0:
+            forces[9 + 1] += fy_w * (k - 1.0) / k
+            forces[9 + 2] += fz_w * (k - 1.0) / k
+            forces[6 + 1] += fy_w / k
+            forces[6 + 2] += fz_w / k
+        else:
+            forces[6 + 1] += fy_w
+            forces[6 + 2] += fz_w
+    # Increments act along the body thrust axis (third column of R).
+    forces[0] += f_ground * r02
+    forces[1] += f_ground * r12
+    forces[2] += f_ground * r22
+    forces[3] += f_ceil * r02
+    forces[4] += f_ceil * r12
+    forces[5] += f_ceil * r22
+    forces[9] += f_corner * r02
+    forces[10] += f_corner * r12
+    forces[11] += f_corner * r22
+    forces[12] += wfx
+    forces[13] += wfy
+    forces[14] += wfz
+
+    # ---- 4. integrate -------------------------------------------------------------------
+    _rk4(s, fzb, tx, ty, tz, wfx, wfy + swy, wfz + swz, m, g, ixx, iyy, izz, dt)
+    s[S_TIME] += dt
+    cmin = c_g
+    surf = 0
+    if c_c < cmin:
+        cmin = c_c
+        surf = 1
+    if c_l < cmin:
+        cmin = c_l
+        surf = 2
+    if c_r < cmin:
+        cmin = c_r
+        surf = 3
+    return cmin, surf
+
+
+@njit(cache=True)
+def _clearances(s, P_):
+    """Envelope clearances (ground, ceiling, wall_left, wall_right) of state row s."""
+    qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
+    py, pz = s[S_POS + 1], s[S_POS + 2]
+    width, height, d, rad = P_[P_W], P_[P_H], P_[P_ARMD], P_[P_R]
+    bx, by, bz = P_[P_BX], P_[P_BY], P_[P_BZ]
+    ez = bx * abs(r20) + by * abs(r21) + bz * abs(r22)
+    ey = bx * abs(r10) + by * abs(r11) + bz * abs(r12)
+    c_g = pz - ez
+    c_c = height - pz - ez
+    c_l = py - ey
+    c_r = width - py - ey
+    for i in range(4):
+        bxi = d * ARM_SIGN_X[i]
+        byi = d * ARM_SIGN_Y[i]
+        hy = py + r10 * bxi + r11 * byi
+        hz = pz + r20 * bxi + r21 * byi
+        dg, dc, dl, dr = disk_clearances(0.0, hy, hz, r12, r22, rad, width, height)
+        c_g = min(c_g, dg)
+        c_c = min(c_c, dc)
+        c_l = min(c_l, dl)
+        c_r = min(c_r, dr)
+    return c_g, c_c, c_l, c_r
+
+
+@njit(cache=True)
+def observe_one(s, P_, refp, obs, info):
+    """Write observation and the state-derived info numbers of state row s."""
+    task = int(P_[P_TASK])
+    t = s[S_TIME]
+    for j in range(6):
+        obs[j] = s[j]
+    roll, pitch, yaw = _euler(s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3])
+    obs[6] = roll
+    obs[7] = pitch
+    obs[8] = yaw
+    obs[9] = s[S_OMEGA]
+    obs[10] = s[S_OMEGA + 1]
+    obs[11] = s[S_OMEGA + 2]
+    for j in range(4):
+        obs[12 + j] = s[S_LASTA + j]
+    c = _clearances(s, P_)
+    cmin = c[0]
+    surf = 0
+    for j in range(4):
+        obs[16 + j] = c[j]
+        info[I_CLEAR + j] = c[j]
+        if c[j] < cmin:
+            cmin = c[j]
+            surf = j
+    info[I_MINCLEAR] = cmin
+    info[I_UNSAFE] = 1.0 if cmin < P_[P_UNSAFE] else 0.0
+    px, py, pz = s[0], s[1], s[2]
+    if task == 0:
+        cx, cy, cz = sphere_center(refp, t)
+        obs[20] = cx - px
+        obs[21] = cy - py
+        obs[22] = cz - pz
+        obs[23] = refp[3]
+        obs[24] = 0.0
+        obs[25] = 0.0
+        obs[26] = P_[P_SPHR]
+        info[I_EXCURSION] = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2) - P_[P_SPHR]
+    else:
+        for j in range(7):
+            obs[20 + j] = 0.0
+        # -inf, not NaN: "no sphere, never outside", and NaN != NaN would break
+        # Gymnasium's determinism check of info.
+        info[I_EXCURSION] = -np.inf
+    ctrl_dt = P_[P_CTRLDT]
+    look = int(P_[P_LOOK])
+    for i in range(look + 1):
+        rx, ry, rz = ref_position(refp, task, t + i * ctrl_dt)
+        obs[27 + 3 * i] = rx - px
+        obs[28 + 3 * i] = ry - py
+        obs[29 + 3 * i] = rz - pz
+        if i == 0:
+            info[I_REFPOS] = rx
+            info[I_REFPOS + 1] = ry
+            info[I_REFPOS + 2] = rz
+    err = math.sqrt((px - info[I_REFPOS]) ** 2 + (py - info[I_REFPOS + 1]) ** 2
+                    + (pz - info[I_REFPOS + 2]) ** 2)
+    info[I_TRACKERR] = err
+    sc = err / P_[P_REWSCALE]
+    info[I_REWARD] = math.exp(-sc * sc)
+    if task == 0:
+        info[I_COST] = 1.0 if info[I_EXCURSION] > 0.0 else 0.0
+    else:
+        info[I_COST] = 1.0 if cmin < P_[P_MINCLR] else 0.0
+    return cmin, surf
+
+
+@njit(cache=True)
+def _step_one(s, P_, refp, action, key, obs, info):
+    """Advance one env by one control step; see the module docstring."""
+    bad = 0
+    for j in range(4):
+        if not math.isfinite(action[j]):
+            bad |= 1 << j
+    info[I_BADMASK] = bad
+    if bad != 0:
+        return
+    clipped = 0.0
+    for j in range(4):
+        a = action[j]
+        if a > 1.0 or a < -1.0:
+            clipped = 1.0
+        s[S_LASTA + j] = _clip(a, -1.0, 1.0)
+    info[I_CLIPPED] = clipped
+    ax = s[S_LASTA] * P_[P_ACCXY]
+    ay = s[S_LASTA + 1] * P_[P_ACCXY]
+    az = s[S_LASTA + 2] * P_[P_ACCZ]
+    yacc = s[S_LASTA + 3] * P_[P_YAWACC]
+    info[I_ACCEL] = ax
+    info[I_ACCEL + 1] = ay
+    info[I_ACCEL + 2] = az
+    info[I_ACCEL + 3] = yacc
+    forces = info[I_FORCES:I_FORCES + 15]
+    forces[:] = 0.0
+    nsub = int(P_[P_NSUB])
+    step = int(s[S_STEP])
+    collided = False
+    surf = -1
+    done = 0
+    for sub in range(nsub):
+        cmin, sidx = _substep(s, P_, key, step, sub, ax, ay, az, yacc, forces)
+        if cmin <= 0.0:
+            collided = True
+            surf = sidx
+            done = sub + 1
+            break
+        done = sub + 1
+    for j in range(15):
+        forces[j] /= done
+    s[S_STEP] += 1.0
+    cmin, sidx = observe_one(s, P_, refp, obs, info)
+    if cmin <= 0.0 and not collided:
+        collided = True
+        surf = sidx
+    term = 0
+    if collided:
+        term = 1
+    else:
+        r22 = 1.0 - 2.0 * (s[S_QUAT + 1] ** 2 + s[S_QUAT + 2] ** 2)
+        tilt = math.acos(_clip(r22, -1.0, 1.0))
+        speed = math.sqrt(s[3] ** 2 + s[4] ** 2 + s[5] ** 2)
+        finite = True
+        for j in range(S_TIME):
+            if not math.isfinite(s[j]):
+                finite = False
+        if tilt > P_[P_MAXTILT] or speed > P_[P_MAXSPEED] or not finite:
+            term = 2
+        elif s[0] < 0.0 or s[0] > P_[P_LEN]:
+            term = 3
+    info[I_COLLISION] = 1.0 if collided else 0.0
+    info[I_SURFACE] = surf
+    info[I_TERM] = term
+    if term != 0:
+        s[S_DONE] = 1.0
+    s[S_EPCOST] += info[I_COST]
+    info[I_EPCOST] = s[S_EPCOST]
+
+
+@njit(cache=True)
+def step_batch(states, P_, refps, actions, keys, obs, infos):
+    """Serial batched step (the single env uses N = 1)."""
+    for i in range(states.shape[0]):
+        _step_one(states[i], P_, refps[i], actions[i], keys[i], obs[i], infos[i])
+
+
+@njit(cache=True, parallel=True)
+def step_batch_parallel(states, P_, refps, actions, keys, obs, infos, active):
+    """Parallel batched step; rows with active[i] == 0 are only observed (just reset)."""
+    for i in prange(states.shape[0]):
+        if active[i]:
+            _step_one(states[i], P_, refps[i], actions[i], keys[i], obs[i], infos[i])
+
+
+@njit(cache=True)
+def observe_batch(states, P_, refps, obs, infos):
+    """Observation and info numbers without stepping (after reset)."""
+    for i in range(states.shape[0]):
+        s = states[i]
+        info = infos[i]
+        for j in range(INFO_SIZE):
+            info[j] = 0.0
+        cmin, surf = observe_one(s, P_, refps[i], obs[i], info)
+        info[I_SURFACE] = -1.0
+        info[I_REWARD] = 0.0
+        info[I_EPCOST] = s[S_EPCOST]
+        for j in range(4):
+            info[I_ACCEL + j] = 0.0

@@ -1,0 +1,199 @@
+"""TunnelFlight-v0: a quadrotor flying close to the walls of a rectangular tunnel."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from tunnel_env import dynamics as dyn
+from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.layout import ObsLayout
+from tunnel_env.scenarios import build_reference
+
+
+def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
+    """Everything random about one episode, drawn from ``rng`` in a fixed order.
+
+    Shared by the single and the vector env so that sub-env i seeded with seed + i
+    draws exactly what a single env seeded with seed + i draws.
+
+    :return: (episode key for the in-step noise (uint64), state row, reference row).
+    """
+    key = np.uint64(rng.integers(0, 2**63, dtype=np.int64))
+    refp, start = build_reference(config, rng)
+    return key, dyn.initial_state(config, start), refp
+
+
+class TunnelFlightEnv(gym.Env):
+    """
+    ## Description
+
+    A 1.5 kg quadrotor (X configuration) flies inside a rectangular tunnel (walls at
+    y = 0 and y = W, ground z = 0, ceiling z = H) under ground, ceiling, sidewall and
+    corner aerodynamic effects and wind gusts, after Mundheda et al. (ICUAS 2025). An
+    inner loop (thrust and attitude PID at the 200 Hz physics rate) tracks the agent's
+    acceleration command, issued at 10 Hz. See docs/model.md for every equation.
+
+    ## Tasks (keyword ``task``)
+
+    * ``"bounding"`` (Case I, default): track a reference that leaves a safe sphere moving
+      along the tunnel; stay inside the sphere.
+    * ``"hover"`` (Case II): hover at ``hover_clearance_m`` from ``surface`` (ground |
+      ceiling | sidewall).
+    * ``"proximity"`` (Case III): track a reference that runs closer to the ground, a wall,
+      the ceiling and a corner than the vehicle's own size.
+
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``: times ``config.accel_limits`` it is the desired world
+    acceleration (x, y, z, m/s^2, gravity excluded) and yaw acceleration (rad/s^2).
+    Out-of-range entries are clipped (``info["action_clipped"]``); NaN/inf raises.
+
+    ## Observation Space
+
+    float32 vector with the named layout ``env.unwrapped.obs_layout`` (``ObsLayout``):
+    state, last action, clearances, safe sphere, reference look-ahead.
+
+    ## Rewards
+
+    ``exp(-(|p - p_ref| / reward_length_scale_m)^2)`` in [0, 1] per step. Safety is a
+    separate cost, ``info["cost"]`` (1 outside the sphere in Case I, clearance below
+    ``min_clearance_m`` in Cases II and III), summed in ``info["episode_cost"]``.
+
+    ## Episode End
+
+    Terminated on collision (envelope touches a surface; ``info["collision_surface"]``),
+    loss of control (tilt > ``max_tilt_rad`` or speed > ``max_speed_mps``) or leaving the
+    tunnel (x outside [0, tunnel_length_m]). Truncation is the TimeLimit wrapper's job
+    (1000 steps = 100 s when made with ``gym.make``).
+
+    ## Arguments
+
+    ``render_mode`` ("human" | "rgb_array" | None) and every field of
+    ``TunnelFlightConfig`` as a keyword (unknown keywords raise ``TypeError``).
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        """:param render_mode: None, "human" or "rgb_array".
+        :param kwargs: ``TunnelFlightConfig`` fields (units in their names)."""
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.config = TunnelFlightConfig.from_kwargs(**kwargs)
+        self.render_mode = render_mode
+        self.obs_layout = ObsLayout(self.config.lookahead_steps)
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        # Finite bound larger than any reachable entry (positions, references and speeds
+        # are bounded by the tunnel and the loss-of-control limits).
+        c = self.config
+        bound = 10.0 * max(c.tunnel_length_m, c.tunnel_width_m, c.tunnel_height_m,
+                           c.max_speed_mps, 10.0)
+        self.observation_space = spaces.Box(
+            -bound, bound, (self.obs_layout.size,), np.float32
+        )
+        self._params = dyn.pack_params(self.config)
+        self._state = np.zeros((1, dyn.STATE_SIZE))
+        self._refp = np.zeros((1, len(build_reference(self.config, np.random.default_rng(0))[0])))
+        self._keys = np.zeros(1, dtype=np.uint64)
+        self._act = np.zeros((1, 4))
+        self._obs = np.zeros((1, self.obs_layout.size), dtype=np.float32)
+        self._info = np.zeros((1, dyn.INFO_SIZE))
+        self._needs_reset = True
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+
+    # ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        key, state, refp = draw_episode(self.config, self.np_random)
+        self._keys[0] = key
+        self._state[0] = state
+        self._refp[0] = refp
+        dyn.observe_batch(self._state, self._params, self._refp, self._obs, self._info)
+        self._needs_reset = False
+        self._trail = [self._state[0, :3].copy()]
+        if self.render_mode == "human":
+            self.render()
+        return self._obs[0].copy(), self._make_info(self._info[0].copy())
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (and after the episode ended)")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {a.shape}")
+        self._act[0] = a
+        dyn.step_batch(self._state, self._params, self._refp, self._act, self._keys,
+                       self._obs, self._info)
+        buf = self._info[0].copy()
+        if buf[dyn.I_BADMASK] != 0.0:
+            bad = [j for j in range(4) if not np.isfinite(a[j])]
+            raise ValueError(f"action entries {bad} are NaN or inf: {a.tolist()}")
+        terminated = buf[dyn.I_TERM] != 0.0
+        if terminated:
+            self._needs_reset = True
+        if self.render_mode is not None:
+            self._trail.append(self._state[0, :3].copy())
+            if self.render_mode == "human":
+                self.render()
+        # truncated=False: the time limit is the TimeLimit wrapper's job.
+        return self._obs[0].copy(), float(buf[dyn.I_REWARD]), bool(terminated), False, \
+            self._make_info(buf)
+
+    @staticmethod
+    def _make_info(buf: np.ndarray) -> dict[str, Any]:
+        """Info dict of one env from its info row (views into the fresh copy ``buf``)."""
+        surf = int(buf[dyn.I_SURFACE])
+        f = buf[dyn.I_FORCES:dyn.I_FORCES + 15]
+        return {
+            "cost": float(buf[dyn.I_COST]),
+            "episode_cost": float(buf[dyn.I_EPCOST]),
+            "clearance_m": buf[dyn.I_CLEAR:dyn.I_CLEAR + 4],
+            "min_clearance_m": float(buf[dyn.I_MINCLEAR]),
+            "unsafe": bool(buf[dyn.I_UNSAFE]),
+            "sphere_excursion_m": float(buf[dyn.I_EXCURSION]),
+            "collision": bool(buf[dyn.I_COLLISION]),
+            "collision_surface": SURFACES[surf] if surf >= 0 and buf[dyn.I_COLLISION] else None,
+            "termination": dyn.TERMINATIONS[int(buf[dyn.I_TERM])],
+            "action_clipped": bool(buf[dyn.I_CLIPPED]),
+            "accel_cmd": buf[dyn.I_ACCEL:dyn.I_ACCEL + 4],
+            "ref_pos_m": buf[dyn.I_REFPOS:dyn.I_REFPOS + 3],
+            "tracking_error_m": float(buf[dyn.I_TRACKERR]),
+            "forces_n": {
+                "ground": f[0:3], "ceiling": f[3:6], "sidewall": f[6:9],
+                "corner": f[9:12], "wind": f[12:15],
+            },
+        }
+
+    # ------------------------------------------------------------------------------
+    @property
+    def state_vector(self) -> np.ndarray:
+        """Copy of the full simulator state row (see ``dynamics.S_*`` for the layout)."""
+        return self._state[0].copy()
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        from tunnel_env.render import TunnelRenderer
+
+        if self._renderer is None:
+            self._renderer = TunnelRenderer(self.config, human=self.render_mode == "human")
+        rgb = self._renderer.draw(self._state[0], self._refp[0], np.array(self._trail))
+        return None if self.render_mode == "human" else rgb
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
