@@ -1,0 +1,104 @@
+"""MPC parameters and the two presets, ``paper`` (Table II exactly) and ``default``.
+
+Every difference between the presets is listed in docs/controllers.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from tunnel_env.barriers import BarrierParams
+
+CONTROLLERS = ("naive_mpc", "mpc_hc", "mpc_cbf")
+SOLVERS = ("qp", "slsqp")
+
+
+@dataclass(frozen=True)
+class MPCParams:
+    """Weights and numerics of the MPC (cost g1 + g2 of paper §VI-A).
+
+    :param horizon_steps: prediction horizon N (steps of control_dt_s), 1..200.
+        Paper: not given; 20 (2 s) by DESIGN §7.
+    :param w_pos: W1 = w_pos I on position error, steps 0..N-1 (paper: 10).
+    :param w_pos_terminal: Ws1 on the terminal position error (paper: 50).
+    :param w_vel: W2 on velocity, steps 0..N-1 (paper: 2).
+    :param w_vel_terminal: Ws2 on the terminal velocity (paper: 10).
+    :param w_yaw: weight on yaw angle (rad^-2), regularisation; assumption (paper has
+        no yaw term, yet yaw is in the model and must be held).
+    :param w_yaw_rate: weight on yaw rate, regularisation; assumption.
+    :param w_input: weight on |u|^2 (input regularisation, >= 0); assumption, 0 = paper.
+    :param slack_linear: linear penalty per unit slack of a safety row (exact penalty).
+    :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
+    :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
+    :param slsqp_maxiter: SLSQP iteration limit.
+    :param slsqp_ftol: SLSQP tolerance on the objective.
+    :param row_tol: a safety row counts as violated below -row_tol (fallback checks, slack reports).
+    :param barrier: barrier and CBF-condition parameters (shared with the shield).
+    """
+
+    horizon_steps: int = 20
+    w_pos: float = 10.0
+    w_pos_terminal: float = 50.0
+    w_vel: float = 2.0
+    w_vel_terminal: float = 10.0
+    w_yaw: float = 1.0
+    w_yaw_rate: float = 1.0
+    w_input: float = 0.0
+    slack_linear: float = 1e4
+    slack_quadratic: float = 1e2
+    sqp_iters: int = 1
+    slsqp_maxiter: int = 200
+    slsqp_ftol: float = 1e-9
+    row_tol: float = 1e-4
+    barrier: BarrierParams = field(default_factory=BarrierParams.default)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 200):
+            raise ValueError(f"horizon_steps must be an int in [1, 200], got {self.horizon_steps!r}")
+        for name in ("w_pos", "w_pos_terminal", "w_vel", "w_vel_terminal", "w_yaw",
+                     "w_yaw_rate", "w_input", "slack_quadratic", "row_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not (math.isfinite(self.slack_linear) and self.slack_linear > 0):
+            raise ValueError(f"slack_linear must be a finite number > 0, got {self.slack_linear!r}")
+        if self.w_vel + self.w_vel_terminal + self.w_input <= 0:
+            raise ValueError("w_vel, w_vel_terminal and w_input cannot all be 0 (cost not strictly convex)")
+        if self.w_yaw_rate + self.w_input <= 0:
+            raise ValueError("w_yaw_rate and w_input cannot both be 0 (yaw cost not strictly convex)")
+        for name in ("sqp_iters", "slsqp_maxiter"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        if not (math.isfinite(self.slsqp_ftol) and self.slsqp_ftol > 0):
+            raise ValueError(f"slsqp_ftol must be a finite number > 0, got {self.slsqp_ftol!r}")
+        if not isinstance(self.barrier, BarrierParams):
+            raise ValueError(f"barrier must be a BarrierParams, got {type(self.barrier).__name__}")
+
+    def with_(self, **kw) -> MPCParams:
+        return replace(self, **kw)
+
+
+def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
+    """``paper``, ``default`` or an MPCParams; keyword overrides replace fields by name.
+
+    :param preset: "paper" (Table II: gamma 3, lambda 8, z 3, the weights, nominal
+        barrier with a_max = axis limit) or "default" (same cost; barrier with small
+        lambda, a_max tightened by the disturbance bound, robust rows).
+    """
+    if isinstance(preset, MPCParams):
+        params = preset
+    elif preset == "paper":
+        params = MPCParams(barrier=BarrierParams.paper())
+    elif preset == "default":
+        params = MPCParams(barrier=BarrierParams.default())
+    else:
+        raise ValueError(f"preset must be 'paper', 'default' or an MPCParams, got {preset!r}")
+    if overrides:
+        allowed = set(MPCParams.__dataclass_fields__)
+        unknown = sorted(set(overrides) - allowed)
+        if unknown:
+            raise TypeError(f"unknown MPC parameter(s) {unknown}; allowed: {sorted(allowed)}")
+        params = params.with_(**overrides)
+    return params

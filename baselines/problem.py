@@ -1,0 +1,213 @@
+"""One MPC problem per control step, shared by the QP fast path and the SLSQP paper path.
+
+Decision variables: the stacked inputs U (4 N, axis-major, see baselines.model). All
+positions are relative to the vehicle's current position (the observation gives the
+reference, the sphere centre and the clearances relative to it).
+
+Cost (paper g1 + g2 plus documented regularisation), exactly quadratic in U:
+
+    J(U) = sum_{i=1..N} wp_i |p_i - p^d_i|^2 + wv_i |v_i|^2 + yaw terms + w_input |U|^2
+         = 1/2 U^T H U + f^T U + c0          (i = 0 is a constant and dropped)
+
+Safety rows c(U) >= 0, one per predicted step and barrier (m = 1 sphere, 4 surfaces):
+
+* ``mpc_hc``:  Case I  r - |q_i| >= 0;  Cases II/III  gap_ij = clearance_j + n_j.(p_i - p_0) - d_s >= 0,
+  for i = 1..N.
+* ``mpc_cbf``: the discrete-time condition, for i = 0..N-1,
+  ``h(x_{i+1}) - phi(h(x_i)) - margin_{i+1} >= 0`` with ``phi(h) = h - t_s gamma (h^z - lambda)``
+  made monotone above its maximum ``h* = (t_s gamma z)^(-1/(z-1))`` (phi(h) = phi(h*) there):
+  the plain discrete condition lets h fall *further* the larger h is once
+  t_s gamma z h^(z-1) > 1, which with z = 3 happens at h > 1.05. ``margin`` is the
+  worst one-step drop of h under the disturbance bound d_max,
+  d_max (|dh/dp| t_s^2 / 2 + |dh/dv| t_s), evaluated at the linearisation point
+  (robust presets only).
+
+:meth:`MPCProblem.rows` returns c(U) and its exact Jacobian; the QP path linearises it
+about the previous shifted plan, SLSQP uses it as it is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from baselines.model import N_AXES, condensed_matrices
+from baselines.presets import MPCParams
+from tunnel_env.barriers import SURFACE_NORMALS, barrier_kind, sphere_barrier, surface_barrier
+from tunnel_env.config import TunnelFlightConfig
+from tunnel_env.layout import ObsLayout
+
+
+class MPCProblem:
+    """Matrices built once; :meth:`set_state` refreshes the vectors for a new observation.
+
+    :param config: environment config (geometry, limits, control_dt_s).
+    :param params: MPC parameters.
+    :param controller: "naive_mpc", "mpc_hc" or "mpc_cbf".
+    """
+
+    def __init__(self, config: TunnelFlightConfig, params: MPCParams, controller: str):
+        self.config, self.params, self.controller = config, params, controller
+        self.layout = ObsLayout(config.lookahead_steps)
+        N, dt = params.horizon_steps, config.control_dt_s
+        self.N, self.dt, self.nu = N, dt, N_AXES * N
+        self.Gp, self.Gv = condensed_matrices(N, dt)
+        self.t = dt * np.arange(N + 1)
+        self.limits = np.asarray(config.accel_limits, dtype=float)
+        self.lb = np.repeat(-self.limits, N)
+        self.ub = np.repeat(self.limits, N)
+
+        # per-step weights on steps 1..N (terminal weights on step N)
+        p = params
+        wp = np.full(N, p.w_pos)
+        wp[-1] = p.w_pos_terminal
+        wv = np.full(N, p.w_vel)
+        wv[-1] = p.w_vel_terminal
+        wy = np.full(N, p.w_yaw)
+        wr = np.full(N, p.w_yaw_rate)
+        self._w = [(wp, wv)] * 3 + [(wy, wr)]
+        G1, V1 = self.Gp[1:], self.Gv[1:]
+        self.H = np.zeros((self.nu, self.nu))
+        for a, (w1, w2) in enumerate(self._w):
+            blk = 2.0 * (G1.T @ (w1[:, None] * G1) + V1.T @ (w2[:, None] * V1))
+            blk += 2.0 * p.w_input * np.eye(N)
+            self.H[a * N:(a + 1) * N, a * N:(a + 1) * N] = blk
+        self.f = np.zeros(self.nu)
+        self.c0 = 0.0
+
+        if controller == "naive_mpc":
+            self.kind, self.m = "none", 0
+        else:
+            self.kind = barrier_kind(config)
+            self.m = 1 if self.kind == "sphere" else SURFACE_NORMALS.shape[0]
+        self.n_rows = self.N * self.m
+        bp = p.barrier
+        self.accel_max = bp.accel_max(config)
+        self.disturbance = bp.disturbance(config) if bp.robust else 0.0
+        self.radius = config.sphere_radius_m - (bp.radius_margin_m if controller == "mpc_cbf" else 0.0)
+        z, g = bp.z, bp.gamma
+        self._h_star = math.inf if z == 1 else (dt * g * z) ** (-1.0 / (z - 1))
+        self.margin = np.zeros((N + 1, max(self.m, 1)))
+        # state of the current step
+        self.p0_vel = np.zeros(3)
+        self.yaw = np.zeros(2)
+        self.ref = np.zeros((N + 1, 3))
+        self.center_rel = np.zeros((N + 1, 3))
+        self.center_vel = np.zeros(3)
+        self.clearance = np.zeros(4)
+
+    # ---- per step ----------------------------------------------------------------------
+    def set_state(self, obs: np.ndarray, U_lin: np.ndarray | None = None) -> None:
+        """Load an observation (1-D, float) and fix the robust margins at U_lin."""
+        L, N = self.layout, self.N
+        v0 = obs[L["vel_mps"]].astype(float)
+        self.p0_vel = v0
+        self.yaw = np.array([obs[L["euler_rad"]][2], obs[L["omega_radps"]][2]], dtype=float)
+        self.ref = L.ref_rel(obs)[: N + 1].astype(float)
+        self.center_vel = obs[L["sphere_vel_mps"]].astype(float)
+        self.center_rel = obs[L["sphere_center_rel_m"]].astype(float) + self.t[:, None] * self.center_vel
+        self.clearance = obs[L["clearance_m"]].astype(float)
+
+        G1, V1 = self.Gp[1:], self.Gv[1:]
+        t1 = self.t[1:]
+        c0 = 0.0
+        for a, (w1, w2) in enumerate(self._w):
+            if a < 3:
+                e = t1 * v0[a] - self.ref[1:, a]
+                vel0 = v0[a]
+            else:  # yaw regulated to 0
+                e = self.yaw[0] + t1 * self.yaw[1]
+                vel0 = self.yaw[1]
+            self.f[a * N:(a + 1) * N] = 2.0 * (G1.T @ (w1 * e) + V1.T @ (w2 * vel0))
+            c0 += float(np.sum(w1 * e * e) + np.sum(w2) * vel0 * vel0)
+        self.c0 = c0
+        if self.controller == "mpc_cbf" and self.disturbance > 0:
+            P, V = self.predict(U_lin if U_lin is not None else np.zeros(self.nu))
+            _, dp, dv = self.barriers(P, V)
+            dt = self.dt
+            self.margin = self.disturbance * (
+                np.linalg.norm(dp, axis=-1) * 0.5 * dt * dt + np.linalg.norm(dv, axis=-1) * dt
+            )
+        else:
+            self.margin = np.zeros((N + 1, max(self.m, 1)))
+
+    # ---- model -------------------------------------------------------------------------
+    def predict(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted (pos (N+1, 3) relative to p_0, vel (N+1, 3))."""
+        Um = U.reshape(N_AXES, self.N)[:3].T
+        P = self.t[:, None] * self.p0_vel + self.Gp @ Um
+        V = self.p0_vel + self.Gv @ Um
+        return P, V
+
+    def first_input(self, U: np.ndarray) -> np.ndarray:
+        return U.reshape(N_AXES, self.N)[:, 0].copy()
+
+    def shift(self, U: np.ndarray) -> np.ndarray:
+        """Previous plan shifted by one step, its last input repeated."""
+        Um = U.reshape(N_AXES, self.N)
+        return np.concatenate([Um[:, 1:], Um[:, -1:]], axis=1).ravel()
+
+    def cost(self, U: np.ndarray) -> tuple[float, np.ndarray]:
+        HU = self.H @ U
+        return float(0.5 * U @ HU + self.f @ U + self.c0), HU + self.f
+
+    # ---- barriers on predicted states ---------------------------------------------------
+    def barriers(self, P: np.ndarray, V: np.ndarray):
+        """(h (N+1, m), dh_dp (N+1, m, 3), dh_dv (N+1, m, 3)) along a predicted trajectory."""
+        eps = self.params.barrier.eps_m
+        if self.kind == "sphere":
+            q = P - self.center_rel
+            w = V - self.center_vel
+            h, dq, dw = sphere_barrier(q, w, self.radius, self.accel_max, eps)
+            return h[:, None], dq[:, None, :], dw[:, None, :]
+        gap = self.clearance + P @ SURFACE_NORMALS.T - self.config.min_clearance_m
+        h, dg, _ = surface_barrier(gap, V @ SURFACE_NORMALS.T, self.accel_max, eps)
+        return h, dg[..., None] * SURFACE_NORMALS, np.broadcast_to(SURFACE_NORMALS, dg.shape + (3,))
+
+    def _phi(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Monotone discrete decay bound phi(h) and its derivative (see module doc)."""
+        bp = self.params.barrier
+        hc = np.minimum(h, self._h_star)
+        phi = hc - self.dt * bp.gamma * (hc**bp.z - bp.lam)
+        dphi = np.where(h < self._h_star, 1.0 - self.dt * bp.gamma * bp.z * hc ** (bp.z - 1), 0.0)
+        return phi, dphi
+
+    def _jac_steps(self, dp: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """d(quantity at step i)/dU from its position/velocity gradients: (N+1, m, 4N)."""
+        D = dp[..., None] * self.Gp[:, None, None, :] + dv[..., None] * self.Gv[:, None, None, :]
+        out = np.zeros(D.shape[:2] + (N_AXES, self.N))
+        out[:, :, :3] = D
+        return out.reshape(D.shape[0], D.shape[1], self.nu)
+
+    def rows(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Safety rows c(U) (n_rows,) >= 0 and their Jacobian (n_rows, 4N)."""
+        if self.m == 0:
+            return np.zeros(0), np.zeros((0, self.nu))
+        P, V = self.predict(U)
+        if self.controller == "mpc_hc":
+            if self.kind == "sphere":
+                q = P[1:] - self.center_rel[1:]
+                nq = np.sqrt(np.sum(q * q, axis=-1) + 1e-12)
+                c = self.radius - nq
+                dp = (-q / nq[:, None])[:, None, :]
+                J = self._jac_steps(np.concatenate([np.zeros((1, 1, 3)), dp]), np.zeros((self.N + 1, 1, 3)))
+                return c, J[1:].reshape(self.n_rows, self.nu)
+            gap = self.clearance + P[1:] @ SURFACE_NORMALS.T - self.config.min_clearance_m
+            dp = np.broadcast_to(SURFACE_NORMALS, (self.N + 1, self.m, 3))
+            J = self._jac_steps(dp, np.zeros_like(dp))
+            return gap.ravel(), J[1:].reshape(self.n_rows, self.nu)
+        # mpc_cbf
+        h, dp, dv = self.barriers(P, V)
+        phi, dphi = self._phi(h[:-1])
+        c = h[1:] - phi - self.margin[1:]
+        D = self._jac_steps(dp, dv)
+        J = D[1:] - dphi[..., None] * D[:-1]
+        return c.ravel(), J.reshape(self.n_rows, self.nu)
+
+    def h_now(self) -> np.ndarray:
+        """Barrier values at the current state (m,), empty for naive MPC."""
+        if self.m == 0:
+            return np.zeros(0)
+        P, V = self.predict(np.zeros(self.nu))  # step 0 of any prediction is the current state
+        return self.barriers(P, V)[0][0]
