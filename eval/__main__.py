@@ -24,7 +24,7 @@ from eval.specs import ControllerSpec
 
 PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
 FULL_SET = PAPER_SET + ("mpc_cbf@paper",)
-QUICK_HOVER_GRID_M = (0.5, 0.4, 0.3, 0.2, 0.1, 0.05)
+QUICK_HOVER_GRID_M = (0.6, 0.4, 0.3, 0.2, 0.1, 0.05)
 
 
 @dataclass
@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hover-steps", type=int, default=None, help="Case II steps per level (full 200)")
     p.add_argument("--hover-grid", type=_grid, default=None,
                    help="Case II clearances, m: start:stop:step or a descending list "
-                        "(full 0.60:0.02:0.02, quick 0.5,0.4,0.3,0.2,0.1,0.05)")
+                        "(full 0.60:0.02:0.02, quick 0.6,0.4,0.3,0.2,0.1,0.05)")
     p.add_argument("--hover-tol", type=float, default=protocols.DEFAULT_HOVER_TOL_M,
                    help="Case II steady-state RMS error allowed, m (default 0.05)")
     p.add_argument("--backend", choices=BACKENDS, default="local", help="where episodes run")

@@ -4,11 +4,15 @@
   (100 s, paper Table II). Metrics: maintain boundary, largest excursion, T_e, c_e, c_s.
 - Case II (``case2``): minimum safe hover distance per surface. A descending grid of
   commanded clearances (``hover_clearance_m``); at each level the vehicle hovers for a
-  short episode under wind and proximity effects. A level *passes* when the episode
-  has no collision or other termination and the steady-state RMS position error
-  (last ``steady_fraction`` of the steps) is at most ``tol_m``. The result is the
-  smallest clearance at which that level and every larger one pass: we walk down the
-  grid and stop at the first failure.
+  short episode under wind and proximity effects, the same seed (same wind) at every
+  level. A level *passes* when the episode has no collision or other termination and
+  its steady-state RMS position error (last ``steady_fraction`` of the steps) exceeds
+  the error at the top of the grid by at most ``tol_m``. The top of the grid is far
+  enough from the surface that the proximity effects are negligible there (ground
+  thrust ratio 1.0025 at 0.6 m), so its error is what wind alone does to this
+  controller; the excess is what the surface does. The result is the smallest
+  clearance at which that level and every larger one pass: we walk down the grid and
+  stop at the first failure.
 - Case III (``case3``): close-proximity tracking, all effects on, 1000 steps.
   Metrics: collision, T_e, c_e, c_s, minimum clearance.
 """
@@ -30,8 +34,10 @@ HOVER_SURFACES = ("ground", "ceiling", "sidewall")
 # grid from 0.60 m (2.5 x the paper's 2R unsafe distance, above every value in Table III)
 # down to 0.02 m in 0.02 m steps.
 DEFAULT_HOVER_GRID_M = tuple(round(0.60 - 0.02 * i, 2) for i in range(30))
-# A hover is "held" when the steady RMS error is at most 5 cm: a fifth of the unsafe
-# distance 2R = 0.24 m, and larger than the wind-induced error of a working hover.
+# A hover is "held" when the surface adds at most 5 cm of steady RMS error to what wind
+# alone does (assumption: a fifth of the unsafe distance 2R = 0.24 m). An absolute bound
+# would mostly measure wind rejection: under the paper's 0.8 m/s^2 gusts our MPCs hover
+# with about 0.15 m RMS error at any distance.
 DEFAULT_HOVER_TOL_M = 0.05
 DEFAULT_HOVER_STEPS = 200  # 20 s at 10 Hz: several wind correlation times (1 s)
 DEFAULT_STEADY_FRACTION = 0.5
@@ -78,13 +84,16 @@ def search_min_safe_distance(
     return SearchResult(best, tuple(levels), tuple(passed), all(passed) and len(levels) == len(grid))
 
 
-def hover_passes(summary: dict, tol_m: float) -> bool:
-    """Case II pass rule on one episode summary (see module docstring)."""
+def hover_passes(summary: dict, threshold_m: float) -> bool:
+    """Case II pass rule on one episode summary (see module docstring).
+
+    :param threshold_m: largest allowed steady-state RMS error, m (baseline + tol_m).
+    """
     return (
         not summary["collision"]
         and summary["termination"] is None
         and bool(np.isfinite(summary["steady_state_error_m"]))
-        and summary["steady_state_error_m"] <= tol_m
+        and summary["steady_state_error_m"] <= threshold_m
     )
 
 

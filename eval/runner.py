@@ -104,6 +104,7 @@ def run_episode(job: EpisodeJob) -> dict:
 def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
     layout = env.unwrapped.obs_layout
     config = env.unwrapped.config
+    pos_sl, center_sl = layout["pos_m"], layout["sphere_center_rel_m"]  # look up once
     obs, info = env.reset(seed=job.seed)
     if hasattr(policy, "reset"):
         policy.reset()
@@ -124,7 +125,7 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
             rec["fallback"].append(diag.get("fallback") is not None)
         obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
-        pos = np.asarray(obs[layout["pos_m"]], dtype=float)
+        pos = np.asarray(obs[pos_sl], dtype=float)
         rec["pos_m"].append(pos)
         rec["ref_pos_m"].append(np.asarray(info["ref_pos_m"], dtype=float))
         rec["accel_cmd"].append(np.asarray(info["accel_cmd"], dtype=float))
@@ -133,7 +134,7 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
         rec["cost"].append(float(info["cost"]))
         rec["reward"].append(float(reward))
         rec["sphere_excursion_m"].append(float(info["sphere_excursion_m"]))
-        rec["sphere_center_m"].append(pos + np.asarray(obs[layout["sphere_center_rel_m"]], dtype=float))
+        rec["sphere_center_m"].append(pos + np.asarray(obs[center_sl], dtype=float))
         if shield:
             rec["intervened"].append(bool(info["shield_intervened"]))
         if terminated or truncated:
@@ -192,8 +193,14 @@ def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: 
 
 
 def run_hover_search(job: HoverSearchJob) -> dict:
-    """Case II for one (controller, surface, seed): walk the grid down to the first failure."""
+    """Case II for one (controller, surface, seed): walk the grid down to the first failure.
+
+    The top of the grid is the reference hover: its steady-state error (wind alone, the
+    proximity effects negligible there) is the baseline, and a lower level passes when
+    its error exceeds that baseline by at most ``tol_m`` (see ``eval.protocols``).
+    """
     levels: list[dict] = []
+    baseline: list[float] = []
 
     def passes(clearance_m: float) -> bool:
         kw = dict(job.extra_kwargs)
@@ -202,8 +209,12 @@ def run_hover_search(job: HoverSearchJob) -> dict:
                         job.max_episode_steps, record=False, case="case2",
                         steady_fraction=job.steady_fraction)
         summary = run_episode(ep)["summary"]
-        ok = hover_passes(summary, job.tol_m)
-        levels.append({**summary, "passed": ok})
+        if not baseline:
+            baseline.append(summary["steady_state_error_m"])
+        threshold = baseline[0] + job.tol_m
+        ok = hover_passes(summary, threshold)
+        levels.append({**summary, "baseline_error_m": baseline[0], "threshold_m": threshold,
+                       "passed": ok})
         return ok
 
     result = search_min_safe_distance(job.grid_m, passes)
@@ -216,6 +227,7 @@ def run_hover_search(job: HoverSearchJob) -> dict:
         "all_passed": result.all_passed,
         "levels_m": list(result.levels_m),
         "passed": list(result.passed),
+        "baseline_error_m": baseline[0],
         "tol_m": job.tol_m,
     }
     return {"summary": summary, "levels": levels}
