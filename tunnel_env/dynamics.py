@@ -553,25 +553,29 @@ def step_batch(states, P_, refps, actions, keys, obs, infos):
         _step_one(states[i], P_, refps[i], actions[i], keys[i], obs[i], infos[i])
 
 
+@njit(cache=True)
+def _observe_reset_one(s, P_, refp, obs, info):
+    """Observation and info numbers of a state row without stepping (just reset)."""
+    for j in range(INFO_SIZE):
+        info[j] = 0.0
+    observe_one(s, P_, refp, obs, info)
+    info[I_SURFACE] = -1.0
+    info[I_REWARD] = 0.0
+    info[I_EPCOST] = s[S_EPCOST]
+
+
 @njit(cache=True, parallel=True)
 def step_batch_parallel(states, P_, refps, actions, keys, obs, infos, active):
     """Parallel batched step; rows with active[i] == 0 are only observed (just reset)."""
     for i in prange(states.shape[0]):
         if active[i]:
             _step_one(states[i], P_, refps[i], actions[i], keys[i], obs[i], infos[i])
+        else:
+            _observe_reset_one(states[i], P_, refps[i], obs[i], infos[i])
 
 
 @njit(cache=True)
 def observe_batch(states, P_, refps, obs, infos):
     """Observation and info numbers without stepping (after reset)."""
     for i in range(states.shape[0]):
-        s = states[i]
-        info = infos[i]
-        for j in range(INFO_SIZE):
-            info[j] = 0.0
-        cmin, surf = observe_one(s, P_, refps[i], obs[i], info)
-        info[I_SURFACE] = -1.0
-        info[I_REWARD] = 0.0
-        info[I_EPCOST] = s[S_EPCOST]
-        for j in range(4):
-            info[I_ACCEL + j] = 0.0
+        _observe_reset_one(states[i], P_, refps[i], obs[i], infos[i])

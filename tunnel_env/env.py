@@ -11,7 +11,7 @@ from gymnasium import spaces
 from tunnel_env import dynamics as dyn
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
-from tunnel_env.scenarios import build_reference
+from tunnel_env.scenarios import REF_SIZE, build_reference
 
 
 def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
@@ -25,6 +25,15 @@ def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
     key = np.uint64(rng.integers(0, 2**63, dtype=np.int64))
     refp, start = build_reference(config, rng)
     return key, dyn.initial_state(config, start), refp
+
+
+def observation_bound(config: TunnelFlightConfig) -> float:
+    """Finite bound of every observation entry, larger than any reachable value
+    (positions and references are bounded by the tunnel, speeds and rates by the
+    loss-of-control limits and the rotors' authority)."""
+    c = config
+    return 10.0 * max(c.tunnel_length_m, c.tunnel_width_m, c.tunnel_height_m,
+                      c.max_speed_mps, 10.0)
 
 
 class TunnelFlightEnv(gym.Env):
@@ -94,17 +103,13 @@ class TunnelFlightEnv(gym.Env):
         self.render_mode = render_mode
         self.obs_layout = ObsLayout(self.config.lookahead_steps)
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
-        # Finite bound larger than any reachable entry (positions, references and speeds
-        # are bounded by the tunnel and the loss-of-control limits).
-        c = self.config
-        bound = 10.0 * max(c.tunnel_length_m, c.tunnel_width_m, c.tunnel_height_m,
-                           c.max_speed_mps, 10.0)
+        bound = observation_bound(self.config)
         self.observation_space = spaces.Box(
             -bound, bound, (self.obs_layout.size,), np.float32
         )
         self._params = dyn.pack_params(self.config)
         self._state = np.zeros((1, dyn.STATE_SIZE))
-        self._refp = np.zeros((1, len(build_reference(self.config, np.random.default_rng(0))[0])))
+        self._refp = np.zeros((1, REF_SIZE))
         self._keys = np.zeros(1, dtype=np.uint64)
         self._act = np.zeros((1, 4))
         self._obs = np.zeros((1, self.obs_layout.size), dtype=np.float32)

@@ -1,0 +1,191 @@
+"""Native batched TunnelFlight: N envs advanced by one parallel numba call per step.
+
+    envs = gym.make_vec("TunnelFlight-v0", num_envs=4096, vectorization_mode="vector_entry_point")
+
+Sub-env i reset with ``seed`` uses ``seed + i`` and then equals a single
+``TunnelFlightEnv`` reset with ``seed + i`` bit for bit (same kernel, same draws: the
+in-step noise is counter-based, so nothing is drawn per step in Python). Autoreset is
+Gymnasium's default NEXT_STEP: the step after a sub-env ends returns its reset
+observation, reward 0 and no flags, ignoring its action. Truncation happens after
+``max_episode_steps`` (passed by ``gym.make_vec`` from the registration: 1000).
+Infos follow the vector convention: arrays over envs plus ``"_key"`` masks.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from tunnel_env import dynamics as dyn
+from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.env import draw_episode, observation_bound
+from tunnel_env.layout import ObsLayout
+from tunnel_env.scenarios import REF_SIZE
+
+_SURFACE_NAMES = np.array((None, *SURFACES), dtype=object)  # index surface + 1
+_TERM_NAMES = np.array(dyn.TERMINATIONS, dtype=object)
+
+
+class TunnelFlightVectorEnv(VectorEnv):
+    """Batched TunnelFlight-v0 (see ``TunnelFlightEnv`` for the task and interface).
+
+    :param num_envs: number of sub-envs (>= 1).
+    :param max_episode_steps: truncation length in control steps (>= 1), or None for none.
+    :param render_mode: None or "rgb_array" (one frame per sub-env).
+    :param kwargs: ``TunnelFlightConfig`` fields.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = 1000,
+                 render_mode: str | None = None, **kwargs: Any) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.config = TunnelFlightConfig.from_kwargs(**kwargs)
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = max_episode_steps
+        self.render_mode = render_mode
+        self.obs_layout = ObsLayout(self.config.lookahead_steps)
+        self.single_action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        bound = observation_bound(self.config)
+        self.single_observation_space = spaces.Box(
+            -bound, bound, (self.obs_layout.size,), np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+        n = self.num_envs
+        self._params = dyn.pack_params(self.config)
+        self._states = np.zeros((n, dyn.STATE_SIZE))
+        self._refps = np.zeros((n, REF_SIZE))
+        self._keys = np.zeros(n, dtype=np.uint64)
+        self._actions = np.zeros((n, 4))
+        self._obs = np.zeros((n, self.obs_layout.size), dtype=np.float32)
+        self._infos = np.zeros((n, dyn.INFO_SIZE))
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._needs_reset = np.zeros(n, dtype=bool)
+        self._active = np.ones(n, dtype=np.uint8)
+        self._rngs: list[np.random.Generator] = []
+        self._renderers: list = []
+        self._all_true = np.ones(n, dtype=bool)
+
+    # ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset every sub-env; an int seed gives sub-env i the seed ``seed + i``."""
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed list must have num_envs={self.num_envs} entries, got {len(seeds)}")
+        if seed is not None or not self._rngs:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        for i in range(self.num_envs):
+            self._reset_row(i)
+        self._elapsed[:] = 0
+        self._needs_reset[:] = False
+        dyn.observe_batch(self._states, self._params, self._refps, self._obs, self._infos)
+        return self._obs.copy(), self._make_infos(self._infos.copy())
+
+    def _reset_row(self, i: int) -> None:
+        key, state, refp = draw_episode(self.config, self._rngs[i])
+        self._keys[i] = key
+        self._states[i] = state
+        self._refps[i] = refp
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
+        finite = np.isfinite(a)
+        if not finite.all():
+            bad = np.argwhere(~finite)
+            raise ValueError(f"action entries (env, index) {bad.tolist()} are NaN or inf")
+        self._actions[:] = a
+        resets = np.flatnonzero(self._needs_reset)
+        for i in resets:  # rare: once per episode per sub-env
+            self._reset_row(int(i))
+        self._active[:] = 1
+        self._active[resets] = 0
+        dyn.step_batch_parallel(self._states, self._params, self._refps, self._actions,
+                                self._keys, self._obs, self._infos, self._active)
+        buf = self._infos.copy()
+        active = self._active.astype(bool)
+        terminated = (buf[:, dyn.I_TERM] != 0.0) & active
+        self._elapsed += 1
+        self._elapsed[resets] = 0
+        if self.max_episode_steps is None:
+            truncated = np.zeros(self.num_envs, dtype=bool)
+        else:
+            truncated = (self._elapsed >= self.max_episode_steps) & ~terminated & active
+        self._needs_reset = terminated | truncated
+        rewards = buf[:, dyn.I_REWARD].copy()
+        return self._obs.copy(), rewards, terminated, truncated, self._make_infos(buf)
+
+    def _make_infos(self, buf: np.ndarray) -> dict[str, Any]:
+        """Vector-convention info (arrays over envs, all masks True) from the info rows."""
+        f = buf[:, dyn.I_FORCES:dyn.I_FORCES + 15]
+        surf = buf[:, dyn.I_SURFACE].astype(np.int64)
+        collision = buf[:, dyn.I_COLLISION] != 0.0
+        surf = np.where(collision, surf, -1)
+        forces = {
+            "ground": f[:, 0:3], "ceiling": f[:, 3:6], "sidewall": f[:, 6:9],
+            "corner": f[:, 9:12], "wind": f[:, 12:15],
+        }
+        m = self._all_true
+        infos: dict[str, Any] = {
+            "cost": buf[:, dyn.I_COST],
+            "episode_cost": buf[:, dyn.I_EPCOST],
+            "clearance_m": buf[:, dyn.I_CLEAR:dyn.I_CLEAR + 4],
+            "min_clearance_m": buf[:, dyn.I_MINCLEAR],
+            "unsafe": buf[:, dyn.I_UNSAFE] != 0.0,
+            "sphere_excursion_m": buf[:, dyn.I_EXCURSION],
+            "collision": collision,
+            "collision_surface": _SURFACE_NAMES[surf + 1],
+            "termination": _TERM_NAMES[buf[:, dyn.I_TERM].astype(np.int64)],
+            "action_clipped": buf[:, dyn.I_CLIPPED] != 0.0,
+            "accel_cmd": buf[:, dyn.I_ACCEL:dyn.I_ACCEL + 4],
+            "ref_pos_m": buf[:, dyn.I_REFPOS:dyn.I_REFPOS + 3],
+            "tracking_error_m": buf[:, dyn.I_TRACKERR],
+            "forces_n": forces,
+        }
+        for k in list(infos):
+            infos["_" + k] = m
+        infos["forces_n"] = {**forces, **{"_" + k: m for k in forces}}
+        return infos
+
+    # ------------------------------------------------------------------------------
+    @property
+    def state_vectors(self) -> np.ndarray:
+        """Copy of the simulator state rows (num_envs, STATE_SIZE)."""
+        return self._states.copy()
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from tunnel_env.render import TunnelRenderer
+
+        if not self._renderers:
+            self._renderers = [TunnelRenderer(self.config) for _ in range(self.num_envs)]
+        return tuple(
+            r.draw(self._states[i], self._refps[i], self._states[i:i + 1, :3])
+            for i, r in enumerate(self._renderers)
+        )
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for r in self._renderers:
+            r.close()
+        self._renderers = []
