@@ -38,16 +38,20 @@ class QPSolver:
             raise ValueError(f"backend must be 'dense' or 'sparse', got {backend!r}")
         self.problem, self.backend = problem, backend
         pr, prm = problem, problem.params
-        nu, m = pr.nu, pr.n_rows
+        # yaw never enters a safety row and its cost block is separate: it is its own
+        # small box-constrained QP, which keeps the coupled QP (the expensive one) smaller
+        N = pr.N
+        nu, m = 3 * N, pr.n_rows
+        self.nu = nu
         n = nu + m
         self.n = n
         self.P = np.zeros((n, n), order="F")
-        self.P[:nu, :nu] = pr.H
+        self.P[:nu, :nu] = pr.H[:nu, :nu]
         self.P[nu:, nu:] = 2.0 * prm.slack_quadratic * np.eye(m)
         self.c = np.zeros(n)
         self.c[nu:] = prm.slack_linear
-        self.x_l = np.concatenate([pr.lb, np.zeros(m)])
-        self.x_u = np.concatenate([pr.ub, np.full(m, np.inf)])
+        self.x_l = np.concatenate([pr.lb[:nu], np.zeros(m)])
+        self.x_u = np.concatenate([pr.ub[:nu], np.full(m, np.inf)])
         self.G = np.zeros((m, n), order="F")
         self.G[:, nu:] = np.eye(m)
         self.h_l = np.zeros(m)
@@ -65,38 +69,64 @@ class QPSolver:
             self._Gs = sp.csc_matrix(pattern)
             self._Gs.data[:] = 0.0
             mats = (sp.csc_matrix(np.triu(self.P)), self._Gs)
-        s = self.solver.settings
-        s.verbose = False
-        s.compute_timings = False
+        for solver in (self.solver,):
+            solver.settings.verbose = False
+            solver.settings.compute_timings = False
         if m:
             self.solver.setup(mats[0], self.c, None, None, mats[1], self.h_l, self.h_u, self.x_l, self.x_u)
         else:
             self.solver.setup(mats[0], self.c, None, None, None, None, None, self.x_l, self.x_u)
+        self.yaw_P = np.asfortranarray(pr.H[nu:, nu:])
+        self.yaw_c = np.zeros(N)
+        self._yaw_inv = np.linalg.inv(pr.H[nu:, nu:])
+        self.yaw = piqp.DenseSolver()
+        self.yaw.settings.verbose = False
+        self.yaw.setup(self.yaw_P, self.yaw_c, None, None, None, None, None, pr.lb[nu:].copy(), pr.ub[nu:].copy())
 
     def _update_G(self) -> None:
         if self.backend == "dense":
             self.solver.update(c=self.c, G=self.G, h_l=self.h_l)
         else:
             # CSC data of a full-pattern block: column-major copy of the dense array
-            nu = self.problem.nu
+            nu = self.nu
             m = self.problem.n_rows
             self._Gs.data[: nu * m] = self.G[:, :nu].ravel(order="F")
             self._Gs.data[nu * m:] = 1.0
             self.solver.update(c=self.c, G=self._Gs, h_l=self.h_l)
 
+    def _solve_yaw(self) -> tuple[np.ndarray | None, int]:
+        pr = self.problem
+        self.yaw_c[:] = pr.f[self.nu:]
+        # unconstrained optimum first: when it is inside the box it is the answer
+        u = -self._yaw_inv @ self.yaw_c
+        if np.all(np.abs(u) <= pr.ub[self.nu:]):
+            return u, 0
+        self.yaw.update(c=self.yaw_c)
+        st = self.yaw.solve()
+        if st != piqp.PIQP_SOLVED:
+            return None, int(self.yaw.result.info.iter)
+        return np.clip(self.yaw.result.x, pr.lb[self.nu:], pr.ub[self.nu:]), int(self.yaw.result.info.iter)
+
     def solve(self, U_lin: np.ndarray) -> tuple[np.ndarray, dict]:
         """Solve params.sqp_iters QPs starting from U_lin. Returns (U, info)."""
         pr = self.problem
-        nu = pr.nu
+        nu = self.nu
         U = U_lin.copy()
         iters, status, ok, max_slack = 0, "unsolved", False, 0.0
         t0 = time.perf_counter()
+        u_yaw, it_yaw = self._solve_yaw()
+        iters += it_yaw
+        if u_yaw is None:
+            return U, {"status": "yaw qp failed", "ok": False, "iterations": iters, "max_slack": 0.0,
+                       "solve_time_s": time.perf_counter() - t0}
+        U[nu:] = u_yaw
         for _ in range(pr.params.sqp_iters):
-            self.c[:nu] = pr.f
+            self.c[:nu] = pr.f[:nu]
             if pr.n_rows:
                 cval, J = pr.rows(U)
-                self.G[:, :nu] = J
-                self.h_l[:] = J @ U - cval
+                Jx = J[:, :nu]
+                self.G[:, :nu] = Jx
+                self.h_l[:] = Jx @ U[:nu] - cval
                 self._update_G()
             else:
                 self.solver.update(c=self.c)
@@ -107,7 +137,8 @@ class QPSolver:
             ok = st == piqp.PIQP_SOLVED and bool(np.all(np.isfinite(res.x)))
             if not ok:
                 break
-            U_new = np.clip(res.x[:nu], pr.lb, pr.ub)
+            U_new = U.copy()
+            U_new[:nu] = np.clip(res.x[:nu], pr.lb[:nu], pr.ub[:nu])
             max_slack = float(res.x[nu:].max()) if pr.n_rows else 0.0
             step = float(np.max(np.abs(U_new - U)))
             U = U_new
