@@ -152,3 +152,55 @@ def test_csv_and_json_writers(tmp_path):
     back = json.loads((tmp_path / "e.json").read_text())
     assert back["x"][0]["intervention_rate"] is None  # NaN -> null, valid JSON
     assert back["a"] == [0, 1, 2]
+
+
+# ---- the README's main command, end to end ----------------------------------------------------
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    from eval.__main__ import main
+
+    out = tmp_path_factory.mktemp("quick")
+    assert main(["--quick", "--out", str(out), "--no-progress", "--workers", "2"]) == 0
+    import json
+
+    return out, json.loads((out / "results.json").read_text())
+
+
+def _cell(res, case, field, controller):
+    return next(a for a in res["aggregate"]
+                if a["case"] == case and a["field"] == field and a["controller"] == controller)
+
+
+def test_quick_writes_table_csv_json_and_figures(quick_run):
+    out, res = quick_run
+    table = (out / "table.md").read_text()
+    assert table.startswith("<!-- python -m eval --quick")
+    for row in ("maintain boundary", "T_e (m)", "c_e", "c_s", "ground (m)", "ceiling (m)",
+                "sidewall (m)", "collision"):
+        assert f"| {row} |" in table
+    for ctrl in ("naive_mpc", "mpc_hc", "mpc_cbf"):
+        assert f" {ctrl} " in table.splitlines()[1]
+    # 3 controllers x 2 seeds x (Case I + Case III); 3 controllers x 3 surfaces x 1 seed
+    assert len(res["episodes"]) == 12 and len(res["case2_searches"]) == 9
+    for name in ("case1_3d", "case1_position", "case3_position", "case2_min_distance"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 1000
+    # every recorded metric is a real number where it must be
+    for ep in res["episodes"]:
+        assert ep["steps"] >= 1 and ep["tracking_error_rms_m"] >= 0 and ep["control_effort"] >= 0
+        assert ep["collision"] == (ep["termination"] == "collision")
+
+
+def test_quick_holds_the_safety_claims(quick_run):
+    _, res = quick_run
+    # MPC-CBF keeps the Case I boundary on every seed and never collides in Case III
+    boundary = _cell(res, "case1", "maintain_boundary", "mpc_cbf")
+    assert boundary["yes"] == boundary["n"] == 2
+    collision = _cell(res, "case3", "collision", "mpc_cbf")
+    assert collision["yes"] == 0 and collision["n"] == 2
+    for ep in res["episodes"]:
+        if ep["controller"] == "mpc_cbf":
+            assert ep["steps"] == 1000 and ep["termination"] is None
+            if ep["case"] == "case1":
+                assert ep["largest_excursion_m"] == 0.0
+            else:
+                assert ep["min_clearance_m"] > 0.0
