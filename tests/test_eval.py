@@ -204,3 +204,28 @@ def test_quick_holds_the_safety_claims(quick_run):
                 assert ep["largest_excursion_m"] == 0.0
             else:
                 assert ep["min_clearance_m"] > 0.0
+
+
+# ---- a learned policy from a run directory, behind the shield --------------------------------
+def test_learned_run_dir_with_shield(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from eval.backends import run_jobs
+    from train.__main__ import main as train_main
+
+    run = tmp_path / "ppo_run"
+    args = ["--task", "proximity", "--shield", "deploy", "--n-envs", "2", "--n-steps", "64",
+            "--batch-size", "64", "--n-epochs", "1", "--total-timesteps", "128",
+            "--eval-freq", "128", "--checkpoint-freq", "128", "--n-eval-episodes", "1",
+            "--progress-bar", "false", "--run-dir", str(run)]
+    assert train_main(args) == 0
+    spec = ControllerSpec.parse(f"run={run}")
+    jobs = protocols.episode_jobs("case3", [spec], [0], max_episode_steps=30)
+    (res,) = run_jobs(jobs, backend="serial")
+    s = res["summary"]
+    # the run says "deploy": evaluated behind the shield, which reports its interventions
+    assert s["shield"] is True and 0.0 <= s["intervention_rate"] <= 1.0
+    assert s["controller"] == f"run={run}" and s["steps"] >= 1
+    # a run trained for Case III cannot be flown in Case I: a clear error, not a silent run
+    wrong = protocols.episode_jobs("case1", [spec], [0], max_episode_steps=5)
+    with pytest.raises(ValueError, match="trained for task 'proximity'"):
+        run_jobs(wrong, backend="serial")
