@@ -28,6 +28,9 @@ class MPCParams:
         no yaw term, yet yaw is in the model and must be held).
     :param w_yaw_rate: weight on yaw rate, regularisation; assumption.
     :param w_input: weight on |u|^2 (input regularisation, >= 0); assumption, 0 = paper.
+    :param w_input_rate: weight on |u_i - u_{i-1}|^2 (xyz, (m/s^2)^-2), u_{-1} the
+        previously applied command (obs ``last_action``); assumption, 0 = paper. It
+        damps the limit cycle that a bang-bang plan excites through the inner loop's lag.
     :param slack_linear: linear penalty per unit slack of a safety row (exact penalty).
     :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
     :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
@@ -45,6 +48,7 @@ class MPCParams:
     w_yaw: float = 1.0
     w_yaw_rate: float = 1.0
     w_input: float = 0.0
+    w_input_rate: float = 1.0
     slack_linear: float = 1e4
     slack_quadratic: float = 1e2
     sqp_iters: int = 1
@@ -57,7 +61,7 @@ class MPCParams:
         if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 200):
             raise ValueError(f"horizon_steps must be an int in [1, 200], got {self.horizon_steps!r}")
         for name in ("w_pos", "w_pos_terminal", "w_vel", "w_vel_terminal", "w_yaw",
-                     "w_yaw_rate", "w_input", "slack_quadratic", "row_tol"):
+                     "w_yaw_rate", "w_input", "w_input_rate", "slack_quadratic", "row_tol"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
@@ -84,13 +88,14 @@ def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
     """``paper``, ``default`` or an MPCParams; keyword overrides replace fields by name.
 
     :param preset: "paper" (Table II: gamma 3, lambda 8, z 3, the weights, nominal
-        barrier with a_max = axis limit) or "default" (same cost; barrier with small
-        lambda, a_max tightened by the disturbance bound, robust rows).
+        barrier with a_max = axis limit, no input-rate term) or "default" (the same
+        weights plus w_input_rate = 1; barrier with small lambda, a_max tightened by
+        the disturbance bound, robust rows).
     """
     if isinstance(preset, MPCParams):
         params = preset
     elif preset == "paper":
-        params = MPCParams(barrier=BarrierParams.paper())
+        params = MPCParams(w_input_rate=0.0, barrier=BarrierParams.paper())
     elif preset == "default":
         params = MPCParams(barrier=BarrierParams.default())
     else:

@@ -72,6 +72,9 @@ class MPCProblem:
         for a, (w1, w2) in enumerate(self._w):
             blk = 2.0 * (G1.T @ (w1[:, None] * G1) + V1.T @ (w2[:, None] * V1))
             blk += 2.0 * p.w_input * np.eye(N)
+            if a < 3 and p.w_input_rate > 0:
+                Dm = np.eye(N) - np.eye(N, k=-1)  # row i: u_i - u_{i-1}
+                blk += 2.0 * p.w_input_rate * Dm.T @ Dm
             self.H[a * N:(a + 1) * N, a * N:(a + 1) * N] = blk
         self.f = np.zeros(self.nu)
         self.c0 = 0.0
@@ -96,6 +99,7 @@ class MPCProblem:
         self.center_rel = np.zeros((N + 1, 3))
         self.center_vel = np.zeros(3)
         self.clearance = np.zeros(4)
+        self.u_prev = np.zeros(4)
 
     # ---- per step ----------------------------------------------------------------------
     def set_state(self, obs: np.ndarray, U_lin: np.ndarray | None = None) -> None:
@@ -108,6 +112,7 @@ class MPCProblem:
         self.center_vel = obs[L["sphere_vel_mps"]].astype(float)
         self.center_rel = obs[L["sphere_center_rel_m"]].astype(float) + self.t[:, None] * self.center_vel
         self.clearance = obs[L["clearance_m"]].astype(float)
+        self.u_prev = obs[L["last_action"]].astype(float) * self.limits
 
         G1, V1 = self.Gp[1:], self.Gv[1:]
         t1 = self.t[1:]
@@ -121,6 +126,9 @@ class MPCProblem:
                 vel0 = self.yaw[1]
             self.f[a * N:(a + 1) * N] = 2.0 * (G1.T @ (w1 * e) + V1.T @ (w2 * vel0))
             c0 += float(np.sum(w1 * e * e) + np.sum(w2) * vel0 * vel0)
+            if a < 3 and self.params.w_input_rate > 0:
+                self.f[a * N] -= 2.0 * self.params.w_input_rate * self.u_prev[a]
+                c0 += self.params.w_input_rate * self.u_prev[a] ** 2
         self.c0 = c0
         if self.controller == "mpc_cbf" and self.disturbance > 0:
             P, V = self.predict(U_lin if U_lin is not None else np.zeros(self.nu))
