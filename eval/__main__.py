@@ -66,15 +66,8 @@ def _grid(text: str) -> tuple[float, ...]:
 
 
 def _shipped_learned() -> list[str]:
-    from eval.runner import SHIPPED_POLICY_DIR
-
-    have = {p.name for p in SHIPPED_POLICY_DIR.glob("*") if (p / "config.json").exists()}
-    out = []
-    if {"bounding_none", "proximity_none"} & have:
-        out.append("ppo")
-    if {"bounding_train", "proximity_train"} & have:
-        out.append("ppo_shield")
-    return out
+    """``ppo`` and ``ppo_shield`` when train/policies/ ships runs for them."""
+    return [name for name in ("ppo", "ppo_shield") if learned_tasks(ControllerSpec(name))]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -37,17 +37,28 @@ def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
     return env
 
 
+def _shipped_runs() -> list[tuple[Path, dict]]:
+    import json
+
+    out = []
+    for cfg in sorted(SHIPPED_POLICY_DIR.glob("*/config.json")):
+        out.append((cfg.parent, json.loads(cfg.read_text())))
+    return out
+
+
 def shipped_policy_dir(name: str, task: str) -> Path:
-    """The shipped run folder for ``ppo`` (trained unshielded) or ``ppo_shield``."""
+    """The shipped run folder for ``ppo`` (trained without shield) or ``ppo_shield``
+    (trained behind it), found by the task and shield mode in each run's config.json."""
     mode = "none" if name == "ppo" else "train"
-    folder = SHIPPED_POLICY_DIR / f"{task}_{mode}"
-    if not (folder / "config.json").exists():
-        have = sorted(p.name for p in SHIPPED_POLICY_DIR.glob("*") if p.is_dir())
+    runs = _shipped_runs()
+    match = [d for d, c in runs if c.get("task", "bounding") == task and c.get("shield", "none") == mode]
+    if not match:
+        have = [f"{d.name} (task={c.get('task')}, shield={c.get('shield')})" for d, c in runs]
         raise FileNotFoundError(
-            f"no shipped policy for controller {name!r} on task {task!r}: expected {folder}; "
-            f"shipped: {have}"
+            f"no shipped policy for controller {name!r} on task {task!r} (shield={mode!r}) "
+            f"under {SHIPPED_POLICY_DIR}; shipped: {have}"
         )
-    return folder
+    return match[0]  # sorted by folder name: the same choice every time
 
 
 def learned_run_dir(spec: ControllerSpec, task: str) -> Path:
@@ -59,15 +70,13 @@ def learned_tasks(spec: ControllerSpec) -> set[str]:
     """Tasks a learned controller has a policy for (a run is trained on one task)."""
     import json
 
-    from tunnel_env.config import TASKS
-
     if spec.name == "run":
         cfg = Path(spec.run_dir) / "config.json"
         if not cfg.exists():
             raise FileNotFoundError(f"controller {spec.label!r}: no run config at {cfg}")
         return {json.loads(cfg.read_text()).get("task", "bounding")}
     mode = "none" if spec.name == "ppo" else "train"
-    return {t for t in TASKS if (SHIPPED_POLICY_DIR / f"{t}_{mode}" / "config.json").exists()}
+    return {c.get("task", "bounding") for _, c in _shipped_runs() if c.get("shield", "none") == mode}
 
 
 def run_episode(job: EpisodeJob) -> dict:
