@@ -28,7 +28,8 @@ def ground_effect_ratio(z_m, rotor_radius_m: float, cap: float = 1.5):
     _check(rotor_radius_m, cap)
     z = np.asarray(z_m, dtype=np.float64)
     safe_z = np.where(z > 0.0, z, 1.0)
-    x = (rotor_radius_m / (4.0 * safe_z)) ** 2
+    with np.errstate(over="ignore"):  # huge x just means "capped"
+        x = (rotor_radius_m / (4.0 * safe_z)) ** 2
     ok = (z > 0.0) & (x < 1.0 - 1.0 / cap)
     ratio = np.where(ok, 1.0 / (1.0 - np.where(ok, x, 0.0)), cap)
     ratio = np.minimum(ratio, cap)
@@ -57,7 +58,8 @@ def ceiling_effect_ratio(
     r_cm = rotor_radius_m * CM_PER_M
     d = z_cm + a2_cm
     safe_d = np.where(d > 0.0, d, 1.0)
-    x = (r_cm / safe_d) ** 2 / a1
+    with np.errstate(over="ignore"):
+        x = (r_cm / safe_d) ** 2 / a1
     ok = (z_cm > 0.0) & (d > 0.0) & (x < 1.0 - 1.0 / cap)
     ratio = np.where(ok, 1.0 / (1.0 - np.where(ok, x, 0.0)), cap)
     ratio = np.minimum(ratio, cap)
