@@ -107,6 +107,10 @@ class TunnelFlightConfig:
     # ------------------------------------------------------------------------------------
     def __post_init__(self) -> None:
         _check_choice("task", self.task, TASKS)
+        for name in ("randomize", "ground_effect", "ceiling_effect", "sidewall_effect",
+                     "corner_effect", "wind"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         _check_choice("surface", self.surface, HOVER_SURFACES)
         for name in (
             "mass_kg", "arm_length_m", "rotor_radius_m", "thrust_to_weight", "gravity_mps2",
