@@ -34,7 +34,7 @@ class EvalConfig:
     controllers: tuple[str, ...] = FULL_SET
     cases: tuple[str, ...] = protocols.CASES
     seeds: int = 10  # Case I and III seeds
-    hover_seeds: int = 5  # Case II seeds (each a whole descending search)
+    hover_seeds: int = 3  # Case II seeds (each a whole descending search)
     seed_start: int = 0
     steps: int = 1000  # Case I/III episode length (paper: 100 s)
     hover_steps: int = protocols.DEFAULT_HOVER_STEPS
@@ -82,10 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "mpc_cbf@paper and the shipped learned policies)")
     p.add_argument("--cases", default=None, help="comma list of case1,case2,case3 (default: all)")
     p.add_argument("--seeds", type=int, default=None, help="Case I/III seeds (full 10, quick 2)")
-    p.add_argument("--hover-seeds", type=int, default=None, help="Case II seeds (full 5, quick 1)")
+    p.add_argument("--hover-seeds", type=int, default=None, help="Case II seeds (full 3, quick 1)")
     p.add_argument("--seed-start", type=int, default=0, help="first seed (seeds are consecutive)")
     p.add_argument("--steps", type=int, default=None, help="Case I/III steps (default 1000 = 100 s)")
-    p.add_argument("--hover-steps", type=int, default=None, help="Case II steps per level (full 200)")
+    p.add_argument("--hover-steps", type=int, default=None, help="Case II steps per level (default 100)")
     p.add_argument("--hover-grid", type=_grid, default=None,
                    help="Case II clearances, m: start:stop:step or a descending list "
                         "(full 0.60:0.02:0.02, quick 0.6,0.4,0.3,0.2,0.1,0.05)")
@@ -105,9 +105,9 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     cfg = EvalConfig(
         controllers=PAPER_SET if quick else FULL_SET,
         seeds=2 if quick else 10,
-        hover_seeds=1 if quick else 5,
+        hover_seeds=1 if quick else 3,
         steps=1000,
-        hover_steps=100 if quick else protocols.DEFAULT_HOVER_STEPS,
+        hover_steps=protocols.DEFAULT_HOVER_STEPS,
         hover_grid_m=QUICK_HOVER_GRID_M if quick else protocols.DEFAULT_HOVER_GRID_M,
         out=args.out if (args.out is not None or quick) else Path("results"),
         figures=not args.no_figures and not (quick and args.out is None),

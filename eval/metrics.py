@@ -161,6 +161,23 @@ def steady_state_error_m(pos_m, ref_pos_m, fraction: float = 0.5) -> float:
     return tracking_error_rms_m(p[start:], np.asarray(ref_pos_m, dtype=float)[start:])
 
 
+def paired_deviation_rms_m(err_m, baseline_err_m, fraction: float = 0.5) -> float:
+    """RMS over the last ``fraction`` of the steps of ||e_k − e⁰_k||, m (Case II).
+
+    ``e_k = p_k − p_ref_k`` of a hover near a surface and ``e⁰_k`` of the reference hover
+    flown with the same seed (the same wind) far from it: what the wind does to both
+    cancels, what the surface does remains. Compared over the shorter of the two.
+
+    :param err_m: (N, 3) position error of the hover under test, m.
+    :param baseline_err_m: (M, 3) position error of the reference hover, m.
+    :param fraction: share of the (common) episode, in (0, 1], counted from its end.
+    """
+    e = _as_2d("err_m", err_m, 3)
+    b = _as_2d("baseline_err_m", baseline_err_m, 3)
+    n = min(e.shape[0], b.shape[0])
+    return steady_state_error_m(e[:n], b[:n], fraction)
+
+
 # ---- computation and shield --------------------------------------------------------------
 def solve_time_stats_ms(solve_time_s) -> dict[str, float]:
     """Median, 95th percentile and maximum of per-step controller time, ms."""

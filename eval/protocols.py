@@ -5,12 +5,15 @@
 - Case II (``case2``): minimum safe hover distance per surface. A descending grid of
   commanded clearances (``hover_clearance_m``); at each level the vehicle hovers for a
   short episode under wind and proximity effects, the same seed (same wind) at every
-  level. A level *passes* when the episode has no collision or other termination and
-  its steady-state RMS position error (last ``steady_fraction`` of the steps) exceeds
-  the error at the top of the grid by at most ``tol_m``. The top of the grid is far
-  enough from the surface that the proximity effects are negligible there (ground
-  thrust ratio 1.0025 at 0.6 m), so its error is what wind alone does to this
-  controller; the excess is what the surface does. The result is the smallest
+  level. The top of the grid is the reference hover: far enough from the surface that
+  the proximity effects are negligible there (ground thrust ratio 1.0025 at 0.6 m), so
+  its position error e⁰_k is what wind alone does to this controller. A level
+  *passes* when the episode has no collision or other termination and its error
+  trajectory e_k stays close to the reference one: RMS of ||e_k − e⁰_k|| over the last
+  ``steady_fraction`` of the steps at most ``tol_m``. The paired difference cancels
+  the wind (the same draws at every level) and keeps what the surface does; an
+  unpaired error bound would mostly measure wind rejection (about 0.15 m RMS for our
+  MPCs under the paper's 0.8 m/s² gusts, at any distance). The result is the smallest
   clearance at which that level and every larger one pass: we walk down the grid and
   stop at the first failure.
 - Case III (``case3``): close-proximity tracking, all effects on, 1000 steps.
@@ -34,12 +37,10 @@ HOVER_SURFACES = ("ground", "ceiling", "sidewall")
 # grid from 0.60 m (2.5 x the paper's 2R unsafe distance, above every value in Table III)
 # down to 0.02 m in 0.02 m steps.
 DEFAULT_HOVER_GRID_M = tuple(round(0.60 - 0.02 * i, 2) for i in range(30))
-# A hover is "held" when the surface adds at most 5 cm of steady RMS error to what wind
-# alone does (assumption: a fifth of the unsafe distance 2R = 0.24 m). An absolute bound
-# would mostly measure wind rejection: under the paper's 0.8 m/s^2 gusts our MPCs hover
-# with about 0.15 m RMS error at any distance.
+# A hover is "held" when the surface moves it at most 5 cm RMS away from the reference
+# hover in the same wind (assumption: a fifth of the unsafe distance 2R = 0.24 m).
 DEFAULT_HOVER_TOL_M = 0.05
-DEFAULT_HOVER_STEPS = 200  # 20 s at 10 Hz: several wind correlation times (1 s)
+DEFAULT_HOVER_STEPS = 100  # 10 s at 10 Hz: ten wind correlation times (1 s); paired, so low noise
 DEFAULT_STEADY_FRACTION = 0.5
 
 
@@ -84,16 +85,18 @@ def search_min_safe_distance(
     return SearchResult(best, tuple(levels), tuple(passed), all(passed) and len(levels) == len(grid))
 
 
-def hover_passes(summary: dict, threshold_m: float) -> bool:
+def hover_passes(summary: dict, tol_m: float) -> bool:
     """Case II pass rule on one episode summary (see module docstring).
 
-    :param threshold_m: largest allowed steady-state RMS error, m (baseline + tol_m).
+    :param summary: needs ``collision``, ``termination`` and ``excess_error_m`` (the
+        paired deviation from the reference hover, m).
+    :param tol_m: largest allowed excess, m, > 0.
     """
     return (
         not summary["collision"]
         and summary["termination"] is None
-        and bool(np.isfinite(summary["steady_state_error_m"]))
-        and summary["steady_state_error_m"] <= threshold_m
+        and bool(np.isfinite(summary["excess_error_m"]))
+        and summary["excess_error_m"] <= tol_m
     )
 
 

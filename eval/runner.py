@@ -204,26 +204,29 @@ def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: 
 def run_hover_search(job: HoverSearchJob) -> dict:
     """Case II for one (controller, surface, seed): walk the grid down to the first failure.
 
-    The top of the grid is the reference hover: its steady-state error (wind alone, the
-    proximity effects negligible there) is the baseline, and a lower level passes when
-    its error exceeds that baseline by at most ``tol_m`` (see ``eval.protocols``).
+    The top of the grid is the reference hover (proximity effects negligible there).
+    Every level flies the same seed, so the same wind; a level passes when its
+    position-error trajectory stays within ``tol_m`` RMS of the reference hover's over
+    the steady window (``metrics.paired_deviation_rms_m``; see ``eval.protocols``).
     """
     levels: list[dict] = []
-    baseline: list[float] = []
+    baseline: list[np.ndarray] = []
 
     def passes(clearance_m: float) -> bool:
         kw = dict(job.extra_kwargs)
         kw.update(task="hover", surface=job.surface, hover_clearance_m=float(clearance_m))
         ep = EpisodeJob(job.controller, tuple(sorted(kw.items())), job.seed,
-                        job.max_episode_steps, record=False, case="case2",
+                        job.max_episode_steps, record=True, case="case2",
                         steady_fraction=job.steady_fraction)
-        summary = run_episode(ep)["summary"]
+        res = run_episode(ep)
+        summary, arrays = res["summary"], res["arrays"]
+        err = arrays["pos_m"] - arrays["ref_pos_m"]
         if not baseline:
-            baseline.append(summary["steady_state_error_m"])
-        threshold = baseline[0] + job.tol_m
-        ok = hover_passes(summary, threshold)
-        levels.append({**summary, "baseline_error_m": baseline[0], "threshold_m": threshold,
-                       "passed": ok})
+            baseline.append(err)
+        summary["excess_error_m"] = metrics.paired_deviation_rms_m(err, baseline[0],
+                                                                   job.steady_fraction)
+        ok = hover_passes(summary, job.tol_m)
+        levels.append({**summary, "passed": ok})
         return ok
 
     result = search_min_safe_distance(job.grid_m, passes)
@@ -236,7 +239,7 @@ def run_hover_search(job: HoverSearchJob) -> dict:
         "all_passed": result.all_passed,
         "levels_m": list(result.levels_m),
         "passed": list(result.passed),
-        "baseline_error_m": baseline[0],
+        "baseline_error_m": levels[0]["steady_state_error_m"],
         "tol_m": job.tol_m,
     }
     return {"summary": summary, "levels": levels}

@@ -52,12 +52,12 @@ def test_search_rejects_bad_grid(grid):
 
 
 def test_hover_pass_rule():
-    ok = {"collision": False, "termination": None, "steady_state_error_m": 0.03}
+    ok = {"collision": False, "termination": None, "excess_error_m": 0.03}
     assert protocols.hover_passes(ok, 0.05)
-    assert not protocols.hover_passes({**ok, "steady_state_error_m": 0.06}, 0.05)
+    assert not protocols.hover_passes({**ok, "excess_error_m": 0.06}, 0.05)
     assert not protocols.hover_passes({**ok, "collision": True}, 0.05)
     assert not protocols.hover_passes({**ok, "termination": "loss_of_control"}, 0.05)
-    assert not protocols.hover_passes({**ok, "steady_state_error_m": float("nan")}, 0.05)
+    assert not protocols.hover_passes({**ok, "excess_error_m": float("nan")}, 0.05)
 
 
 def test_default_grid_descends_from_above_the_paper_values():

@@ -74,6 +74,18 @@ def test_steady_state_error_uses_the_tail():
     )
 
 
+def test_paired_deviation_cancels_the_common_part():
+    # the same wind-driven wobble in both, plus a constant 0.1 m lift in the second half
+    k = np.arange(10)
+    wobble = np.stack([0.2 * np.sin(k), 0.1 * np.cos(k), 0.0 * k], axis=1)
+    near = wobble.copy()
+    near[5:, 2] += 0.1
+    assert m.paired_deviation_rms_m(near, wobble, 0.5) == pytest.approx(0.1)
+    assert m.paired_deviation_rms_m(wobble, wobble, 1.0) == 0.0
+    # a shorter (terminated) run is compared over the common steps: last 2 of 4
+    assert m.paired_deviation_rms_m(near[:4] + 0.3, wobble, 0.5) == pytest.approx(0.3 * math.sqrt(3))
+
+
 def test_solve_time_stats():
     t = np.array([1.0, 2.0, 3.0, 4.0, 100.0]) * 1e-3
     s = m.solve_time_stats_ms(t)
