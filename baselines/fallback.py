@@ -12,14 +12,20 @@ from baselines.problem import MPCProblem
 
 
 def shifted_plan_is_safe(problem: MPCProblem, U_shift: np.ndarray) -> bool:
-    """True when the shifted plan is finite, within the limits and meets every safety row."""
+    """True when the shifted plan is finite, within the limits and its applied step is safe.
+
+    "Safe" = the safety rows of the first predicted step (the only input that is
+    applied; the rest is re-planned), with the robust margin where the preset has one,
+    hold at the current state to within params.row_tol.
+    """
     if not np.all(np.isfinite(U_shift)):
         return False
     if np.any(U_shift < problem.lb - 1e-9) or np.any(U_shift > problem.ub + 1e-9):
         return False
     if problem.n_rows == 0:
         return True
-    return bool(problem.rows(U_shift)[0].min() >= -problem.params.row_tol)
+    first = problem.rows(U_shift)[0][: problem.m]  # rows are step-major: step 0 first
+    return bool(first.min() >= -problem.params.row_tol)
 
 
 def braking_action(problem: MPCProblem) -> np.ndarray:

@@ -34,6 +34,7 @@ class MPCParams:
     :param slack_linear: linear penalty per unit slack of a safety row (exact penalty).
     :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
     :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
+    :param sqp_damping: step length in (0, 1] of SQP iterations after the first.
     :param slsqp_maxiter: SLSQP iteration limit.
     :param slsqp_ftol: SLSQP tolerance on the objective.
     :param row_tol: a safety row counts as violated below -row_tol (fallback checks, slack reports).
@@ -52,6 +53,7 @@ class MPCParams:
     slack_linear: float = 1e4
     slack_quadratic: float = 1e2
     sqp_iters: int = 1
+    sqp_damping: float = 0.5
     slsqp_maxiter: int = 200
     slsqp_ftol: float = 1e-9
     row_tol: float = 1e-4
@@ -75,6 +77,8 @@ class MPCParams:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        if not (0 < self.sqp_damping <= 1):
+            raise ValueError(f"sqp_damping must be in (0, 1], got {self.sqp_damping!r}")
         if not (math.isfinite(self.slsqp_ftol) and self.slsqp_ftol > 0):
             raise ValueError(f"slsqp_ftol must be a finite number > 0, got {self.slsqp_ftol!r}")
         if not isinstance(self.barrier, BarrierParams):

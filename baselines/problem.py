@@ -15,12 +15,13 @@ Safety rows c(U) >= 0, one per predicted step and barrier (m = 1 sphere, 4 surfa
   for i = 1..N.
 * ``mpc_cbf``: the discrete-time condition, for i = 0..N-1,
   ``h(x_{i+1}) - phi(h(x_i)) - margin_{i+1} >= 0`` with ``phi(h) = h - t_s gamma (h^z - lambda)``
-  made monotone above its maximum ``h* = (t_s gamma z)^(-1/(z-1))`` (phi(h) = phi(h*) there):
-  the plain discrete condition lets h fall *further* the larger h is once
-  t_s gamma z h^(z-1) > 1, which with z = 3 happens at h > 1.05. ``margin`` is the
-  worst one-step drop of h under the disturbance bound d_max,
-  d_max (|dh/dp| t_s^2 / 2 + |dh/dv| t_s), evaluated at the linearisation point
-  (robust presets only).
+  evaluated at h clipped to [-h*, h*], ``h* = (t_s gamma z)^(-1/(z-1))``, where phi has
+  its stationary points: the plain discrete condition lets h fall *further* the larger h
+  is once t_s gamma z h^(z-1) > 1 (with z = 3: |h| > 1.05), and far outside it would
+  demand an ever larger jump back in one step. Clipped, phi is non-decreasing and C1.
+  ``margin`` (first row only, robust presets) is the worst drop of h over the applied
+  step under the disturbance bound d_max, d_max (|dh/dp| t_s^2 / 2 + |dh/dv| t_s),
+  evaluated at the linearisation point of x_1.
 
 :meth:`MPCProblem.rows` returns c(U) and its exact Jacobian; the QP path linearises it
 about the previous shifted plan, SLSQP uses it as it is.
@@ -130,15 +131,16 @@ class MPCProblem:
                 self.f[a * N] -= 2.0 * self.params.w_input_rate * self.u_prev[a]
                 c0 += self.params.w_input_rate * self.u_prev[a] ** 2
         self.c0 = c0
+        self.margin = np.zeros((N + 1, max(self.m, 1)))
         if self.controller == "mpc_cbf" and self.disturbance > 0:
+            # robust first row only: it certifies the step that is applied; later rows
+            # are predictions, re-solved (with their own first row) at every step
             P, V = self.predict(U_lin if U_lin is not None else np.zeros(self.nu))
             _, dp, dv = self.barriers(P, V)
             dt = self.dt
-            self.margin = self.disturbance * (
-                np.linalg.norm(dp, axis=-1) * 0.5 * dt * dt + np.linalg.norm(dv, axis=-1) * dt
+            self.margin[1] = self.disturbance * (
+                np.linalg.norm(dp[1], axis=-1) * 0.5 * dt * dt + np.linalg.norm(dv[1], axis=-1) * dt
             )
-        else:
-            self.margin = np.zeros((N + 1, max(self.m, 1)))
 
     # ---- model -------------------------------------------------------------------------
     def predict(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -176,9 +178,10 @@ class MPCProblem:
     def _phi(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Monotone discrete decay bound phi(h) and its derivative (see module doc)."""
         bp = self.params.barrier
-        hc = np.minimum(h, self._h_star)
+        hc = np.clip(h, -self._h_star, self._h_star)
         phi = hc - self.dt * bp.gamma * (hc**bp.z - bp.lam)
-        dphi = np.where(h < self._h_star, 1.0 - self.dt * bp.gamma * bp.z * hc ** (bp.z - 1), 0.0)
+        inside = np.abs(h) < self._h_star
+        dphi = np.where(inside, 1.0 - self.dt * bp.gamma * bp.z * hc ** (bp.z - 1), 0.0)
         return phi, dphi
 
     def _jac_steps(self, dp: np.ndarray, dv: np.ndarray) -> np.ndarray:

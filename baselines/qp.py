@@ -120,7 +120,7 @@ class QPSolver:
             return U, {"status": "yaw qp failed", "ok": False, "iterations": iters, "max_slack": 0.0,
                        "solve_time_s": time.perf_counter() - t0}
         U[nu:] = u_yaw
-        for _ in range(pr.params.sqp_iters):
+        for it in range(pr.params.sqp_iters):
             self.c[:nu] = pr.f[:nu]
             if pr.n_rows:
                 cval, J = pr.rows(U)
@@ -138,7 +138,12 @@ class QPSolver:
             if not ok:
                 break
             U_new = U.copy()
-            U_new[:nu] = np.clip(res.x[:nu], pr.lb[:nu], pr.ub[:nu])
+            x = np.clip(res.x[:nu], pr.lb[:nu], pr.ub[:nu])
+            # later SQP iterations take a damped step: the tangent-plane linearisation
+            # of a ball constraint can cycle under full steps (the first step is full:
+            # the real-time iteration's damping is the shift to the next control step)
+            alpha = 1.0 if it == 0 else pr.params.sqp_damping
+            U_new[:nu] = U[:nu] + alpha * (x - U[:nu])
             max_slack = float(res.x[nu:].max()) if pr.n_rows else 0.0
             step = float(np.max(np.abs(U_new - U)))
             U = U_new
