@@ -1,0 +1,82 @@
+"""The controllers in the full environment: safety counts over 20 seeds (short episodes)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+from baselines import make_policy
+
+SEEDS = range(20)
+
+
+def _episode(task: str, name: str, seed: int, steps: int, **env_kw):
+    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **env_kw)
+    pol = make_policy(name, env.unwrapped.config)
+    obs, _ = env.reset(seed=seed)
+    outside, collided, min_clear, max_exc = 0, False, np.inf, -np.inf
+    for _ in range(steps):
+        action, _ = pol.predict(obs)
+        assert action.dtype == np.float32 and np.all(np.abs(action) <= 1.0)
+        obs, _, terminated, truncated, info = env.step(action)
+        if task == "bounding":
+            max_exc = max(max_exc, info["sphere_excursion_m"])
+            outside += info["sphere_excursion_m"] > 0.0
+        min_clear = min(min_clear, info["min_clearance_m"])
+        collided |= bool(info["collision"])
+        if terminated or truncated:
+            break
+    env.close()
+    fallbacks = sum(d["fallback"] is not None for d in pol.diagnostics)
+    return {"outside": outside, "collided": collided, "min_clear": min_clear, "max_exc": max_exc,
+            "fallbacks": fallbacks, "terminated": terminated}
+
+
+def test_case_i_mpc_cbf_never_leaves_the_sphere_and_naive_mpc_does():
+    """Wind on (bound 0.8 m/s^2), randomised start and phase, 200 steps (20 s) per seed."""
+    cbf = [_episode("bounding", "mpc_cbf", s, 200, randomize=True) for s in SEEDS]
+    naive = [_episode("bounding", "naive_mpc", s, 200, randomize=True) for s in SEEDS]
+    cbf_out = [r["outside"] for r in cbf]
+    assert sum(cbf_out) == 0, f"MPC-CBF steps outside the sphere per seed: {cbf_out}"
+    assert max(r["max_exc"] for r in cbf) < 0.0
+    assert not any(r["collided"] for r in cbf)
+    naive_left = sum(r["outside"] > 0 for r in naive)
+    assert naive_left == len(SEEDS), f"Naive MPC left the sphere in {naive_left}/{len(SEEDS)} seeds"
+
+
+def test_case_iii_mpc_cbf_never_collides_near_the_ground_and_the_wall():
+    """First 30 s of Case III: the reference dives to 3 cm above the ground (centre, so
+    following it means contact), holds, returns, and heads for wall_left."""
+    cbf = [_episode("proximity", "mpc_cbf", s, 300) for s in SEEDS]
+    assert sum(r["collided"] for r in cbf) == 0, [r["min_clear"] for r in cbf]
+    assert min(r["min_clear"] for r in cbf) > 0.0
+    # the reference really goes into the unsafe region: naive MPC follows it into contact
+    naive = [_episode("proximity", "naive_mpc", s, 300) for s in range(5)]
+    assert sum(r["collided"] for r in naive) == 5
+
+
+def test_evaluate_policy_runs_the_controllers():
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gym.make("TunnelFlight-v0", task="bounding", max_episode_steps=30))
+    pol = make_policy("mpc_cbf", env.unwrapped.config)
+    mean, std = evaluate_policy(pol, env, n_eval_episodes=2, deterministic=True)
+    assert np.isfinite(mean) and 0.0 < mean <= 30.0  # reward per step is in (0, 1]
+    assert len(pol.diagnostics) == 60 and all(d["fallback"] is None for d in pol.diagnostics)
+
+
+@pytest.mark.parametrize("name", ["mpc_hc", "mpc_cbf"])
+def test_case_ii_hover_holds_without_collision(name):
+    env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
+                   max_episode_steps=100)
+    pol = make_policy(name, env.unwrapped.config)
+    obs, _ = env.reset(seed=0)
+    for _ in range(100):
+        obs, _, terminated, truncated, info = env.step(pol.predict(obs)[0])
+        assert not info["collision"]
+        if terminated or truncated:
+            break
+    assert info["tracking_error_m"] < 0.1
