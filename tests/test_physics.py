@@ -12,7 +12,7 @@ import tunnel_env  # noqa: F401
 from tunnel_env import dynamics as dyn
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.geometry import envelope_clearance_m, level_half_extents_m
-from tunnel_env.noise import normal_pair, normals_reference
+from tunnel_env.noise import innovation, normal_pair, ou_coeffs, uniform, uniforms_reference
 
 NO_EFFECTS = dict(wind=False, ground_effect=False, ceiling_effect=False,
                   sidewall_effect=False, corner_effect=False)
@@ -198,12 +198,33 @@ def test_proximity_reference_demands_contact():
     np.testing.assert_allclose(ref[-1], [2.0 + 0.1 * 99.9, 1.0, 1.0], atol=1e-9)
 
 
-def test_counter_normals_match_reference_and_are_standard():
+def test_counter_generator_matches_reference_and_is_standard():
     key = np.uint64(123456789)
-    counters = np.arange(5)
-    ref = normals_reference(int(key), counters)
-    got = np.array([normal_pair(key, np.uint64(c)) for c in counters])
-    np.testing.assert_array_equal(got, ref)
-    many = np.array([normal_pair(key, np.uint64(c)) for c in range(20000)]).ravel()
-    assert abs(many.mean()) < 0.03 and abs(many.std() - 1) < 0.03
-    assert abs(np.corrcoef(many[:-1], many[1:])[0, 1]) < 0.03
+    counters = np.arange(20000, dtype=np.uint64)
+    got = np.array([uniform(key, c) for c in counters])
+    np.testing.assert_array_equal(got, uniforms_reference(int(key), counters))
+    assert got.min() > 0.0 and got.max() <= 1.0
+    xi = np.array([innovation(key, c) for c in counters])
+    assert abs(xi.mean()) < 0.03 and abs(xi.std() - 1) < 0.02
+    assert abs(np.corrcoef(xi[:-1], xi[1:])[0, 1]) < 0.03
+    other = np.array([uniform(np.uint64(123456790), c) for c in counters[:1000]])
+    assert abs(np.corrcoef(got[:1000], other)[0, 1]) < 0.1  # keys give unrelated streams
+    n = np.array([normal_pair(key, c) for c in counters[:10000]]).ravel()
+    assert abs(n.mean()) < 0.03 and abs(n.std() - 1) < 0.03
+
+
+def test_ou_with_uniform_innovations_is_gaussian_with_the_configured_std():
+    # The wind OU at physics rate: stationary std wind_std_mps2, kurtosis ~3 (CLT).
+    a, b = ou_coeffs(0.005, 1.0, 0.4)
+    key = np.uint64(99)
+    n = 400_000
+    xi = np.sqrt(3.0) * (2.0 * uniforms_reference(int(key), np.arange(n)) - 1.0)
+    x = np.empty(n)
+    acc = 0.0
+    for i in range(n):  # plain loop: the recursion is sequential
+        acc = a * acc + b * xi[i]
+        x[i] = acc
+    x = x[2000::50]  # drop the transient, thin to near-independent samples
+    assert x.std() == pytest.approx(0.4, rel=0.1)
+    kurt = ((x - x.mean()) ** 4).mean() / x.var() ** 2
+    assert kurt == pytest.approx(3.0, abs=0.3)

@@ -13,7 +13,8 @@ Per physics substep (dt = physics_dt_s), inputs held constant over the substep (
     pitch to torques; yaw torque = I_z psi_dd + k (r_ref - r) with r_ref the integrated
     yaw-acceleration command; X mixer to four thrusts clipped to [0, T_max]; first-order
     motor lag (exact exponential step) towards them. No feedback of measured acceleration.
- 2. noise: wind and sidewall Ornstein-Uhlenbeck states advance with counter-based normals.
+ 2. noise: wind and sidewall Ornstein-Uhlenbeck states advance with counter-based,
+    standardised-uniform innovations (see tunnel_env/noise.py).
  3. aero per rotor: thrust_i x (1 + (ground ratio - 1) + (ceiling ratio - 1)), sidewall pull
     at the rotor hub, corner gain on both increments; wind force m w (norm-clipped).
  4. classical RK4 of the rigid body (paper eqs. 1-3): p' = v, v' = g + (R T_b + F_w) / m,
@@ -37,7 +38,7 @@ from tunnel_env.geometry import (
     disk_clearances,
     rotation_from_quat,
 )
-from tunnel_env.noise import normal_pair, ou_coeffs, pair_counter
+from tunnel_env.noise import channel_counter, innovation, ou_coeffs
 from tunnel_env.scenarios import TASK_CODE, ref_position, sphere_center
 
 # ---- state row ------------------------------------------------------------------------
@@ -83,6 +84,8 @@ _P_NAMES = (
     "sw_range", "sw_tau", "co_gain", "co_range", "wind_max", "wind_std", "wind_tau", "dt",
     "nsub", "ctrl_dt", "look", "sphere_r", "rew_scale", "min_clear", "max_tilt",
     "max_speed", "task", "bx", "by", "bz", "unsafe",
+    # derived once here so the hot loop does no exp/sqrt of constants
+    "motor_alpha", "wind_a", "wind_b", "sw_al", "sw_bl", "sw_av", "sw_bv",
 )
 P = {name: i for i, name in enumerate(_P_NAMES)}
 (P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARMD, P_R, P_KM, P_TMAX, P_TAUM, P_TILT, P_ACCXY,
@@ -90,7 +93,8 @@ P = {name: i for i, name in enumerate(_P_NAMES)}
  P_GE, P_CE, P_SW, P_CO, P_WIND, P_A1, P_A2, P_CAP, P_SWMAXL, P_SWSTDL, P_SWMAXV,
  P_SWSTDV, P_SWRANGE, P_SWTAU, P_COGAIN, P_CORANGE, P_WINDMAX, P_WINDSTD, P_WINDTAU,
  P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_MAXTILT, P_MAXSPEED,
- P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE) = range(len(_P_NAMES))
+ P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE, P_MALPHA, P_WINDA, P_WINDB, P_SWAL, P_SWBL, P_SWAV,
+ P_SWBV) = range(len(_P_NAMES))
 PARAM_SIZE = len(_P_NAMES)
 
 
@@ -126,6 +130,12 @@ def pack_params(config) -> np.ndarray:
         "by": c.body_half_extents_m[1], "bz": c.body_half_extents_m[2],
         "unsafe": c.unsafe_clearance_m,
     }
+    dt = c.physics_dt_s
+    tau = c.motor_time_constant_s
+    v["motor_alpha"] = 1.0 if tau <= 0.0 else -math.expm1(-dt / tau)
+    v["wind_a"], v["wind_b"] = ou_coeffs(dt, c.wind_time_constant_s, c.wind_std_mps2)
+    v["sw_al"], v["sw_bl"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_lateral_n)
+    v["sw_av"], v["sw_bv"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_vertical_n)
     out = np.empty(PARAM_SIZE)
     for name, i in P.items():
         out[i] = v[name]
@@ -143,52 +153,76 @@ def initial_state(config, start_pos_m) -> np.ndarray:
 
 @njit(cache=True)
 def _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
-           m, g, ixx, iyy, izz):
-    """Rigid-body derivative (v', q', w') with body thrust fzb, body torque, world force."""
-    ax = (2.0 * (qx * qz + qw * qy) * fzb + fwx) / m
-    ay = (2.0 * (qy * qz - qw * qx) * fzb + fwy) / m
-    az = ((1.0 - 2.0 * (qx * qx + qy * qy)) * fzb + fwz) / m - g
+           inv_m, g, jx, jy, jz, cx, cy, cz):
+    """Rigid-body derivative (v', q', w') with body thrust fzb, body torque, world force.
+
+    Takes inverses (inv_m = 1/m, j = 1/I) and gyroscopic coefficients
+    (cx = (Izz - Iyy)/Ixx, ...) so that the four RK4 stages multiply instead of divide.
+    """
+    ax = (2.0 * (qx * qz + qw * qy) * fzb + fwx) * inv_m
+    ay = (2.0 * (qy * qz - qw * qx) * fzb + fwy) * inv_m
+    az = ((1.0 - 2.0 * (qx * qx + qy * qy)) * fzb + fwz) * inv_m - g
     dqw = 0.5 * (-qx * wx - qy * wy - qz * wz)
     dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
     dqy = 0.5 * (qw * wy + qz * wx - qx * wz)
     dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
-    dwx = (tx - (izz - iyy) * wy * wz) / ixx
-    dwy = (ty - (ixx - izz) * wz * wx) / iyy
-    dwz = (tz - (iyy - ixx) * wx * wy) / izz
+    dwx = tx * jx - cx * wy * wz
+    dwy = ty * jy - cy * wz * wx
+    dwz = tz * jz - cz * wx * wy
     return ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz
 
 
 @njit(cache=True)
 def _rk4(s, fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz, dt):
-    """One classical RK4 step of (p, v, q, w) in place, inputs held constant."""
+    """One classical RK4 step of (p, v, q, w) in place, inputs held constant.
+
+    Written out in scalars (no tuple indexing in loops) so LLVM keeps it in registers.
+    """
     px, py, pz = s[0], s[1], s[2]
     vx, vy, vz = s[3], s[4], s[5]
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
     wx, wy, wz = s[10], s[11], s[12]
-    k1 = _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
-                m, g, ixx, iyy, izz)
     h = 0.5 * dt
-    v2x, v2y, v2z = vx + h * k1[0], vy + h * k1[1], vz + h * k1[2]
-    k2 = _deriv(v2x, v2y, v2z, qw + h * k1[3], qx + h * k1[4], qy + h * k1[5],
-                qz + h * k1[6], wx + h * k1[7], wy + h * k1[8], wz + h * k1[9],
-                fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz)
-    v3x, v3y, v3z = vx + h * k2[0], vy + h * k2[1], vz + h * k2[2]
-    k3 = _deriv(v3x, v3y, v3z, qw + h * k2[3], qx + h * k2[4], qy + h * k2[5],
-                qz + h * k2[6], wx + h * k2[7], wy + h * k2[8], wz + h * k2[9],
-                fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz)
-    v4x, v4y, v4z = vx + dt * k3[0], vy + dt * k3[1], vz + dt * k3[2]
-    k4 = _deriv(v4x, v4y, v4z, qw + dt * k3[3], qx + dt * k3[4], qy + dt * k3[5],
-                qz + dt * k3[6], wx + dt * k3[7], wy + dt * k3[8], wz + dt * k3[9],
-                fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz)
+    inv_m = 1.0 / m
+    jx, jy, jz = 1.0 / ixx, 1.0 / iyy, 1.0 / izz
+    cx, cy, cz = (izz - iyy) * jx, (ixx - izz) * jy, (iyy - ixx) * jz
+    a1x, a1y, a1z, q1w, q1x, q1y, q1z, w1x, w1y, w1z = _deriv(
+        vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
+        inv_m, g, jx, jy, jz, cx, cy, cz)
+    v2x, v2y, v2z = vx + h * a1x, vy + h * a1y, vz + h * a1z
+    a2x, a2y, a2z, q2w, q2x, q2y, q2z, w2x, w2y, w2z = _deriv(
+        v2x, v2y, v2z, qw + h * q1w, qx + h * q1x, qy + h * q1y, qz + h * q1z,
+        wx + h * w1x, wy + h * w1y, wz + h * w1z,
+        fzb, tx, ty, tz, fwx, fwy, fwz, inv_m, g, jx, jy, jz, cx, cy, cz)
+    v3x, v3y, v3z = vx + h * a2x, vy + h * a2y, vz + h * a2z
+    a3x, a3y, a3z, q3w, q3x, q3y, q3z, w3x, w3y, w3z = _deriv(
+        v3x, v3y, v3z, qw + h * q2w, qx + h * q2x, qy + h * q2y, qz + h * q2z,
+        wx + h * w2x, wy + h * w2y, wz + h * w2z,
+        fzb, tx, ty, tz, fwx, fwy, fwz, inv_m, g, jx, jy, jz, cx, cy, cz)
+    v4x, v4y, v4z = vx + dt * a3x, vy + dt * a3y, vz + dt * a3z
+    a4x, a4y, a4z, q4w, q4x, q4y, q4z, w4x, w4y, w4z = _deriv(
+        v4x, v4y, v4z, qw + dt * q3w, qx + dt * q3x, qy + dt * q3y, qz + dt * q3z,
+        wx + dt * w3x, wy + dt * w3y, wz + dt * w3z,
+        fzb, tx, ty, tz, fwx, fwy, fwz, inv_m, g, jx, jy, jz, cx, cy, cz)
     c = dt / 6.0
     s[0] = px + c * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
     s[1] = py + c * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
     s[2] = pz + c * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
-    for j in range(10):
-        s[3 + j] += c * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    n = math.sqrt(s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9])
-    for j in range(4):
-        s[6 + j] /= n
+    s[3] = vx + c * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+    s[4] = vy + c * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    s[5] = vz + c * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
+    nw = qw + c * (q1w + 2.0 * q2w + 2.0 * q3w + q4w)
+    nx = qx + c * (q1x + 2.0 * q2x + 2.0 * q3x + q4x)
+    ny = qy + c * (q1y + 2.0 * q2y + 2.0 * q3y + q4y)
+    nz = qz + c * (q1z + 2.0 * q2z + 2.0 * q3z + q4z)
+    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    s[6] = nw * inv
+    s[7] = nx * inv
+    s[8] = ny * inv
+    s[9] = nz * inv
+    s[10] = wx + c * (w1x + 2.0 * w2x + 2.0 * w3x + w4x)
+    s[11] = wy + c * (w1y + 2.0 * w2y + 2.0 * w3y + w4y)
+    s[12] = wz + c * (w1z + 2.0 * w2z + 2.0 * w3z + w4z)
 
 
 @njit(cache=True)
@@ -216,14 +250,19 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
     d, rad, km, tmax = P_[P_ARMD], P_[P_R], P_[P_KM], P_[P_TMAX]
     width, height = P_[P_W], P_[P_H]
     qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
-    roll, pitch, yaw = _euler(qw, qx, qy, qz)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
+    # ZYX angles from R: roll = atan2(r21, r22), pitch = asin(-r20); the yaw enters only
+    # through (cos psi, sin psi) = heading of body x projected on the ground.
+    roll = math.atan2(r21, r22)
+    pitch = math.asin(_clip(-r20, -1.0, 1.0))
+    hn = math.sqrt(r00 * r00 + r10 * r10)
+    cy, sy = (r00 / hn, r10 / hn) if hn > 1e-9 else (1.0, 0.0)
 
     # ---- 1. inner loop ------------------------------------------------------------
     tilt = P_[P_TILT]
-    cy, sy = math.cos(yaw), math.sin(yaw)
     pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) / g, -tilt, tilt)
     roll_des = _clip((ax_cmd * sy - ay_cmd * cy) / g, -tilt, tilt)
-    cc = max(math.cos(roll) * math.cos(pitch), 0.2)  # avoid blow-up if tilted far
+    cc = max(r22, 0.2)  # cos(roll) cos(pitch); floor avoids blow-up if tilted far
     t_coll = _clip(m * (g + az_cmd) / cc, 0.0, 4.0 * tmax)
     e_r = roll_des - roll
     e_p = pitch_des - pitch
@@ -238,23 +277,24 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
     tau_z = izz * yaw_acc_cmd + P_[P_YAWKP] * (s[S_YAWREF] - wz)
     # X mixer (rotor i at (sx_i d, sy_i d), spin sign k_i): solves sum T_i = t_coll,
     # sum sy_i d T_i = tau_x, sum -sx_i d T_i = tau_y, sum k_i km T_i = tau_z.
-    tau_m = P_[P_TAUM]
-    alpha = 1.0 if tau_m <= 0.0 else 1.0 - math.exp(-dt / tau_m)
+    alpha = P_[P_MALPHA]
     for i in range(4):
         cmd = (0.25 * t_coll + ARM_SIGN_Y[i] * tau_x / (4.0 * d)
                - ARM_SIGN_X[i] * tau_y / (4.0 * d) + SPIN_SIGN[i] * tau_z / (4.0 * km))
         cmd = _clip(cmd, 0.0, tmax)
         s[S_ROTOR + i] += alpha * (cmd - s[S_ROTOR + i])
 
-    # ---- 2. noise -----------------------------------------------------------------
+    # ---- 2. wind --------------------------------------------------------------------
     nsub = int(P_[P_NSUB])
     wfx = 0.0
     wfy = 0.0
     wfz = 0.0
     if P_[P_WIND] > 0.0:
-        a, b = ou_coeffs(dt, P_[P_WINDTAU], P_[P_WINDSTD])
-        n0, n1 = normal_pair(key, pair_counter(step, sub, nsub, 0))
-        n2, _ = normal_pair(key, pair_counter(step, sub, nsub, 1))
+        a, b = P_[P_WINDA], P_[P_WINDB]
+        c0 = channel_counter(step, sub, nsub, 0)
+        n0 = innovation(key, c0)
+        n1 = innovation(key, c0 + np.uint64(1))
+        n2 = innovation(key, c0 + np.uint64(2))
         s[S_WIND] = a * s[S_WIND] + b * n0
         s[S_WIND + 1] = a * s[S_WIND + 1] + b * n1
         s[S_WIND + 2] = a * s[S_WIND + 2] + b * n2
@@ -263,18 +303,9 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
         wfx = m * sc * s[S_WIND]
         wfy = m * sc * s[S_WIND + 1]
         wfz = m * sc * s[S_WIND + 2]
-    sw_on = P_[P_SW] > 0.0
-    if sw_on:
-        al, bl = ou_coeffs(dt, P_[P_SWTAU], P_[P_SWSTDL])
-        av, bv = ou_coeffs(dt, P_[P_SWTAU], P_[P_SWSTDV])
-        for i in range(4):
-            n0, n1 = normal_pair(key, pair_counter(step, sub, nsub, 2 + i))
-            s[S_SIDE + 2 * i] = al * s[S_SIDE + 2 * i] + bl * n0
-            s[S_SIDE + 2 * i + 1] = av * s[S_SIDE + 2 * i + 1] + bv * n1
 
     # ---- 3. aero per rotor ------------------------------------------------------------
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
-    px, py, pz = s[S_POS], s[S_POS + 1], s[S_POS + 2]
+    py, pz = s[S_POS + 1], s[S_POS + 2]
     # Body box clearance (support function along +-y and +-z).
     bx, by, bz = P_[P_BX], P_[P_BY], P_[P_BZ]
     ez = bx * abs(r20) + by * abs(r21) + bz * abs(r22)
@@ -283,8 +314,12 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
     c_c = height - pz - ez
     c_l = py - ey
     c_r = width - py - ey
+    # All disks share the body z axis, so their rim reach along z and y is common.
+    rim_z = rad * math.sqrt(max(0.0, 1.0 - r22 * r22))
+    rim_y = rad * math.sqrt(max(0.0, 1.0 - r12 * r12))
     cap, gain, crange = P_[P_CAP], P_[P_COGAIN], P_[P_CORANGE]
     ge_on, ce_on, co_on = P_[P_GE] > 0.0, P_[P_CE] > 0.0, P_[P_CO] > 0.0
+    sw_on = P_[P_SW] > 0.0
     swrange = P_[P_SWRANGE]
     fzb = 0.0
     tx = 0.0
@@ -298,10 +333,12 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
     for i in range(4):
         bxi = d * ARM_SIGN_X[i]
         byi = d * ARM_SIGN_Y[i]
-        hx = px + r00 * bxi + r01 * byi
         hy = py + r10 * bxi + r11 * byi
         hz = pz + r20 * bxi + r21 * byi
-        dg, dc, dl, dr = disk_clearances(hx, hy, hz, r12, r22, rad, width, height)
+        dg = hz - rim_z
+        dc = height - hz - rim_z
+        dl = hy - rim_y
+        dr = width - hy - rim_y
         c_g = min(c_g, dg)
         c_c = min(c_c, dc)
         c_l = min(c_l, dl)
@@ -312,44 +349,47 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
         dwall = min(dl, dr)
         corner = co_on and dwall <= crange and min(dg, dc) <= crange
         k = gain if corner else 1.0
-        fl = 0.0
-        fv = 0.0
+        fy_w = 0.0
+        fz_w = 0.0
         if sw_on and dwall < swrange:
+            # The rotor's OU pair advances only while the rotor is in range: out of range
+            # it has no effect, and a frozen stationary OU value is still a stationary draw.
+            ci = channel_counter(step, sub, nsub, 3 + 2 * i)
+            n0 = innovation(key, ci)
+            n1 = innovation(key, ci + np.uint64(1))
+            lat = P_[P_SWAL] * s[S_SIDE + 2 * i] + P_[P_SWBL] * n0
+            ver = P_[P_SWAV] * s[S_SIDE + 2 * i + 1] + P_[P_SWBV] * n1
+            s[S_SIDE + 2 * i] = lat
+            s[S_SIDE + 2 * i + 1] = ver
             strength = 1.0 - max(dwall, 0.0) / swrange
             maxl = P_[P_SWMAXL]
             maxv = P_[P_SWMAXV]
-            fl = strength * _clip(0.5 * maxl + s[S_SIDE + 2 * i], 0.0, maxl)
-            fv = strength * _clip(s[S_SIDE + 2 * i + 1], -maxv, maxv)
-        # Lateral pull points towards the nearer wall: -y for wall_left, +y for wall_right.
-        fy_w = fl if dl > dr else -fl
-        fz_w = fv
-        delivered = thrust * (1.0 + k * (inc_g + inc_c))
+            fl = strength * _clip(0.5 * maxl + lat, 0.0, maxl)
+            # Lateral pull points towards the nearer wall: -y for wall_left, +y for right.
+            fy_w = k * (fl if dl > dr else -fl)
+            fz_w = k * strength * _clip(ver, -maxv, maxv)
+            swy += fy_w
+            swz += fz_w
+            # Sidewall torque: r_i x (R^T F_i), F_i = (0, fy_w, fz_w) in the world.
+            fbx = r10 * fy_w + r20 * fz_w
+            fby = r11 * fy_w + r21 * fz_w
+            fbz = r12 * fy_w + r22 * fz_w
+            tx += byi * fbz
+            ty -= bxi * fbz
+            tz += bxi * fby - byi * fbx
+            forces[7] += fy_w / k
+            forces[8] += fz_w / k
+            forces[10] += fy_w * (k - 1.0) / k
+            forces[11] += fz_w * (k - 1.0) / k
+        inc = k * (inc_g + inc_c)
+        delivered = thrust * (1.0 + inc)
         f_ground += thrust * inc_g
         f_ceil += thrust * inc_c
         f_corner += thrust * (k - 1.0) * (inc_g + inc_c)
-        fy_w *= k
-        fz_w *= k
-        swy += fy_w
-        swz += fz_w
         fzb += delivered
         tx += byi * delivered
         ty -= bxi * delivered
         tz += SPIN_SIGN[i] * km * thrust
-        # Sidewall torque: r_i x (R^T F_i), F_i = (0, fy_w, fz_w) in the world.
-        fbx = r10 * fy_w + r20 * fz_w
-        fby = r11 * fy_w + r21 * fz_w
-        fbz = r12 * fy_w + r22 * fz_w
-        tx += byi * fbz
-        ty -= bxi * fbz
-        tz += bxi * fby - byi * fbx
-        if k > 1.0:
-            forces[9 + 1] += fy_w * (k - 1.0) / k
-            forces[9 + 2] += fz_w * (k - 1.0) / k
-            forces[6 + 1] += fy_w / k
-            forces[6 + 2] += fz_w / k
-        else:
-            forces[6 + 1] += fy_w
-            forces[6 + 2] += fz_w
     # Increments act along the body thrust axis (third column of R).
     forces[0] += f_ground * r02
     forces[1] += f_ground * r12

@@ -2,15 +2,23 @@
 
 Why counter-based: the single env and the vector env must draw the very same numbers
 for the same seed, and the vector env must not call a Python ``Generator`` per env per
-step. So every in-step normal is a pure function of (episode key, counter):
+step. So every in-step random number is a pure function of (episode key, counter):
 
-    counter = (control_step * n_substeps + substep) * CHANNELS_PER_SUBSTEP + pair
-    u       = (SplitMix64(key + counter * golden_gamma) >> 11 + 1) * 2**-53   in (0, 1]
-    n1, n2  = Box-Muller(u(2 * counter), u(2 * counter + 1))
+    counter = (control_step * n_substeps + substep) * CHANNELS_PER_SUBSTEP + channel
+    u       = ((SplitMix64(key + counter * golden_gamma) >> 11) + 1) * 2**-53   in (0, 1]
+    xi      = sqrt(3) * (2 u - 1)       mean 0, variance 1 (standardised uniform)
 
-The 64-bit episode key is drawn from the env's ``np_random`` at reset, so the whole
-episode flows from the Gymnasium seed. Pairs 0-1 feed wind (x, y, z), pairs 2-5 the
-sidewall states (lateral, vertical) of rotors 0-3.
+Channels 0-2 drive the wind (x, y, z), channels 3 + 2 i and 4 + 2 i the sidewall
+(lateral, vertical) state of rotor i. The 64-bit episode key is drawn from the env's
+``np_random`` at reset, so the whole episode flows from the Gymnasium seed.
+
+Why uniform innovations and not Box-Muller normals: each OU state is a geometric sum of
+many innovations (about (1 + a) / (1 - a) effective terms, a = exp(-dt / tau): ~400 for
+the wind, ~20 for the sidewall), so it is Gaussian by the central limit theorem to within
+an excess kurtosis of -1.2 (1 - a^2) / (1 + a^2) (-0.006 wind, -0.12 sidewall), while a
+uniform costs one hash instead of two hashes, a log, a sqrt, a sin and a cos (measured
+~5 ns vs ~50 ns a pair). ``normal_pair`` (Box-Muller) is kept for users who want exact
+normals from the same stream.
 """
 
 from __future__ import annotations
@@ -20,8 +28,9 @@ import math
 import numpy as np
 from numba import njit
 
-# Normal pairs reserved per physics substep (wind 2 pairs, sidewall 4 pairs).
-PAIRS_PER_SUBSTEP = 8
+# Random channels reserved per physics substep (wind 3, sidewall 8, spare 5).
+CHANNELS_PER_SUBSTEP = 16
+_SQRT3 = 1.7320508075688772
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -61,9 +70,15 @@ def normal_pair(key: np.uint64, counter: np.uint64) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def pair_counter(step: int, substep: int, n_substeps: int, pair: int) -> np.uint64:
-    """Counter of normal pair ``pair`` at (control step, substep)."""
-    return np.uint64((step * n_substeps + substep) * PAIRS_PER_SUBSTEP + pair)
+def innovation(key: np.uint64, counter: np.uint64) -> float:
+    """Standardised uniform (mean 0, variance 1, support +-sqrt(3)) from (key, counter)."""
+    return _SQRT3 * (2.0 * uniform(key, counter) - 1.0)
+
+
+@njit(cache=True)
+def channel_counter(step: int, substep: int, n_substeps: int, channel: int) -> np.uint64:
+    """Counter of random channel ``channel`` at (control step, substep)."""
+    return np.uint64((step * n_substeps + substep) * CHANNELS_PER_SUBSTEP + channel)
 
 
 @njit(cache=True)
@@ -73,19 +88,12 @@ def ou_coeffs(dt_s: float, tau_s: float, std: float) -> tuple[float, float]:
     return a, std * math.sqrt(1.0 - a * a)
 
 
-def normals_reference(key: int, counters: np.ndarray) -> np.ndarray:
-    """Plain-numpy reference of :func:`normal_pair` (for tests): (len(counters), 2)."""
-    key = np.uint64(key)
-    out = np.empty((len(counters), 2))
+def uniforms_reference(key: int, counters) -> np.ndarray:
+    """Plain-numpy reference of :func:`uniform` (for tests), vectorised over counters."""
+    c = np.asarray(counters, dtype=np.uint64)
     with np.errstate(over="ignore"):
-        for i, c in enumerate(np.asarray(counters, dtype=np.uint64)):
-            us = []
-            for j in (np.uint64(2) * c, np.uint64(2) * c + np.uint64(1)):
-                z = key + j * _GOLDEN
-                z = (z ^ (z >> _S30)) * _M1
-                z = (z ^ (z >> _S27)) * _M2
-                z = z ^ (z >> _S31)
-                us.append(float((z >> _S11) + _ONE) * _INV53)
-            r = np.sqrt(-2.0 * np.log(us[0]))
-            out[i] = r * np.cos(2 * np.pi * us[1]), r * np.sin(2 * np.pi * us[1])
-    return out
+        z = np.uint64(key) + c * _GOLDEN
+        z = (z ^ (z >> _S30)) * _M1
+        z = (z ^ (z >> _S27)) * _M2
+        z = z ^ (z >> _S31)
+    return ((z >> _S11) + _ONE).astype(np.float64) * _INV53
