@@ -7,10 +7,19 @@ conditions at the current state (DESIGN.md §8).
 
 Each step, with a0 the agent's action clipped to [-1, 1] and L = config.accel_limits,
 the rows ``A u >= b`` of ``tunnel_env.barriers.cbf_rows`` (the same code MPC-CBF uses;
-u = world acceleration in m/s^2 = L[:3] * a[:3]) are checked at the current
-observation. If a0 satisfies every row, the agent's action is passed on unchanged
-(bit for bit: the shield is the identity wherever no condition binds). Otherwise
-the shield solves, with PIQP,
+u = world acceleration in m/s^2 = L[:3] * a[:3]) are evaluated at the observation
+predicted ``horizons_s`` ahead (``predict_obs``: the present acceleration, read from
+the attitude, held for ``lag_s``, then coasting; default 0.2 s and 0.5 s, all rows
+stacked). Why predicted: the inner loop turns a horizontal command into acceleration
+only after the attitude has turned (~0.2 s), so rows at the present state act too
+late; the coasting row also sees tangential speed that the radial sphere barrier
+alone does not (measured, docs/training.md). Surface barriers keep
+``surface_margin_m`` (default 0.2 m) on top of ``config.min_clearance_m``: tilting
+moves the rotor disks up to ~0.1 m and the ceiling effect pulls harder close in.
+
+If a0 satisfies every row, the agent's action is passed on unchanged (bit for bit:
+the shield is the identity wherever no condition binds). Otherwise the shield
+solves, with PIQP,
 
     min_{a, s}  |a_xyz - a0_xyz|^2 + w1 sum(s) + w2 |s|^2
     s.t.        (A_i L / |A_i L|) . a_xyz + s_i >= b_i / |A_i L|,   -1 <= a <= 1,  s >= 0
@@ -20,12 +29,12 @@ with the default equal xy and z limits this is also Euclidean in m/s^2). Rows ar
 normalised so the slack ``s`` is comparable across rows (unit: action units along
 the row normal). The yaw entry is never touched (no barrier depends on it). The
 slack is an exact (L1) penalty, w1 = SLACK_WEIGHT: it is zero whenever some action
-within the input bounds satisfies every row, and when none does the solver
-minimises the total violation first (``shield_feasible`` False, ``shield_slack`` the
-largest remaining violation of the applied action). If the solver fails (never seen;
-guarded anyway), the shield does not pass the agent's action on as if it were safe:
-it applies the full-authority push along the sum of the row normals and reports
-``shield_feasible = False``.
+within the input bounds satisfies every row. When none does (``shield_feasible``
+False, ``shield_slack`` the largest violation left), the least-violation point lies
+on a corner of the box, which adds full acceleration across the row normals too;
+the shield applies instead the full-authority push along the row normals weighted
+by how far each is missed. The same push is the answer if the solver fails (never
+seen; guarded anyway): an unchecked action is never passed on as if it were safe.
 
 Note for learning: wrapped around the env, PPO stores and learns from its own
 sampled action, not the shielded one; the optional ``penalty`` subtracts
@@ -40,13 +49,14 @@ shield less.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
 import numpy as np
 import piqp
 
-from tunnel_env.barriers import BarrierParams, cbf_rows
+from tunnel_env.barriers import SURFACE_NORMALS, BarrierParams, cbf_rows
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 
@@ -61,9 +71,68 @@ SLACK_QUAD = 1e-3
 # A row counts as satisfied up to this tolerance (row units), so floating-point noise
 # in an already-safe action never triggers a solve.
 ROW_TOL = 1e-9
+# Look-ahead times (s) at which the rows are imposed, and the extra clearance margin
+# (m) on top of config.min_clearance_m: see predict_obs and docs/training.md.
+DEFAULT_HORIZONS_S = (0.2, 0.5)
+DEFAULT_SURFACE_MARGIN_M = 0.2
+DEFAULT_LAG_S = 0.2  # measured: a horizontal step command is ~90 % realised after 0.2-0.25 s
+
+
+def shield_params() -> BarrierParams:
+    """The shield's barrier preset: ``BarrierParams.default()`` with eps_m = 0.1 m.
+
+    Why: with the default eps_m = 1 mm the sphere barrier's direction q/|q| flips at the
+    centre and its rows there ask for tens of m/s^2 in arbitrary directions, which the
+    shield then applies; 0.1 m smooths it (and makes the braking term conservative by
+    at most sqrt(2 a_max eps)). Measured in tests/test_shield.py and docs/training.md.
+    """
+    return BarrierParams.default().with_(eps_m=0.1)
 # Violation below this after the solve (action units along the row normal) is solver
 # tolerance, not infeasibility.
 SLACK_TOL = 1e-6
+
+
+def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s: np.ndarray,
+                lag_s: float = 0.2) -> np.ndarray:
+    """Observations propagated ``horizons_s`` ahead: the present acceleration for ``lag_s``,
+    then constant velocity.
+
+    Why: the inner loop realises a horizontal acceleration command only after the
+    attitude has turned (about 0.15-0.25 s here), so the command chosen now acts on
+    the state some time ahead, reached under the acceleration the present attitude
+    produces. The horizontal acceleration is read from the attitude (thrust along
+    body z, vertical thrust balancing gravity plus the last vertical command); the
+    vertical one is taken as zero, since the vertical command acts within a physics
+    step or two and is the QP's own variable. Position, velocity, clearances and the
+    sphere centre are moved accordingly; the barrier rows are then evaluated there
+    with the same ``cbf_rows`` as everywhere.
+
+    :param obs: (n, obs_dim) observations.
+    :param horizons_s: (K,) look-ahead times, s (>= 0; 0 = the present state).
+    :param lag_s: how long the present acceleration is held before the new command
+        takes over (s); beyond it the prediction coasts at the velocity reached.
+    :return: (n, K, obs_dim) predicted observations (float64).
+    """
+    obs = np.asarray(obs, dtype=float)
+    out = np.repeat(obs[:, None, :], len(horizons_s), axis=1)
+    roll, pitch, yaw = (obs[:, layout["euler_rad"]][:, i] for i in range(3))
+    # Body z axis in the world frame (ZYX Euler angles).
+    zx = np.cos(yaw) * np.sin(pitch) * np.cos(roll) + np.sin(yaw) * np.sin(roll)
+    zy = np.sin(yaw) * np.sin(pitch) * np.cos(roll) - np.cos(yaw) * np.sin(roll)
+    zz = np.maximum(np.cos(pitch) * np.cos(roll), 0.2)
+    az_cmd = obs[:, layout["last_action"]][:, 2] * config.accel_limit_z_mps2
+    lift = (config.gravity_mps2 + az_cmd) / zz
+    acc = np.stack([lift * zx, lift * zy, np.zeros_like(zx)], axis=-1)  # (n, 3)
+    t = np.asarray(horizons_s, dtype=float)[None, :, None]  # (1, K, 1)
+    ta = np.minimum(t, lag_s)  # time under the present acceleration
+    v = obs[:, None, layout["vel_mps"]]
+    a = acc[:, None, :]
+    dp = v * t + a * ta * (t - 0.5 * ta)  # (n, K, 3)
+    out[..., layout["pos_m"]] += dp
+    out[..., layout["vel_mps"]] += a * ta
+    out[..., layout["clearance_m"]] += dp @ SURFACE_NORMALS.T
+    out[..., layout["sphere_center_rel_m"]] += obs[:, None, layout["sphere_vel_mps"]] * t - dp
+    return out
 
 
 class ShieldQP:
@@ -94,7 +163,8 @@ class ShieldQP:
             self._cache[m] = (P, c, G, np.full(m, np.inf), lb, ub)
         return self._cache[m]
 
-    def solve(self, a0_xyz: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    def solve(self, a0_xyz: np.ndarray, A: np.ndarray, b: np.ndarray, a_prev_xyz: np.ndarray | None = None,
+              rate_weight: float = 0.0) -> tuple[np.ndarray, float, bool]:
         """Project ``a0_xyz`` onto {a : A (L a) >= b} within [-1, 1]^3 (L1 slack if empty).
 
         :param a0_xyz: (3,) clipped agent action (x, y, z entries).
@@ -111,7 +181,12 @@ class ShieldQP:
         rows /= norms[:, None]
         hl = b / norms
         G[:, :3] = rows
-        c[:3] = -2.0 * a0_xyz
+        if rate_weight > 0 and a_prev_xyz is not None:
+            # min |a - a0|^2 + mu |a - a_prev|^2 = (1 + mu) |a - (a0 + mu a_prev) / (1 + mu)|^2 + const
+            target = (a0_xyz + rate_weight * a_prev_xyz) / (1.0 + rate_weight)
+        else:
+            target = a0_xyz
+        c[:3] = -2.0 * target
         solver = piqp.DenseSolver()
         solver.settings.verbose = False
         solver.setup(P, c, None, None, G, hl, hu, lb, ub)
@@ -122,13 +197,20 @@ class ShieldQP:
         else:
             a = self.fallback(rows)
         # Judge the applied action itself, not the solver's slack variables.
-        violation = float(np.max(hl - rows @ a, initial=0.0))
-        return a, max(violation, 0.0), ok
+        short = np.maximum(hl - rows @ a, 0.0)
+        if short.max(initial=0.0) > SLACK_TOL:
+            # No admissible action: the least-violation QP point sits on a corner of the
+            # box, which adds full acceleration across the row normals too (measured: it
+            # drives the vehicle round the sphere). Push along the normals instead, each
+            # weighted by how far its row is missed.
+            a = self.fallback(rows, short)
+            short = np.maximum(hl - rows @ a, 0.0)
+        return a, float(short.max(initial=0.0)), ok
 
     @staticmethod
-    def fallback(rows_unit: np.ndarray) -> np.ndarray:
-        """Full-authority push along the summed row normals (toward the safe set)."""
-        d = rows_unit.sum(axis=0)
+    def fallback(rows_unit: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+        """Full-authority push along the (weighted) sum of the row normals, toward safety."""
+        d = rows_unit.sum(axis=0) if weights is None else weights @ rows_unit
         n = np.abs(d).max()
         return d / n if n > 0 else np.zeros(3)
 
@@ -143,13 +225,32 @@ class ShieldCore:
     """
 
     def __init__(self, config: TunnelFlightConfig, layout: ObsLayout, params: BarrierParams,
-                 penalty: float) -> None:
+                 penalty: float, horizons_s=DEFAULT_HORIZONS_S,
+                 surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float = DEFAULT_LAG_S,
+                 rate_weight: float = 0.0) -> None:
+        h = np.asarray(horizons_s, dtype=float)
+        if h.ndim != 1 or h.size < 1 or h.size > 10 or not np.all(np.isfinite(h)) or np.any(h < 0) or np.any(h > 2.0):
+            raise ValueError(f"horizons_s must be 1 to 10 look-ahead times in [0, 2] s, got {horizons_s!r}")
+        if not (isinstance(surface_margin_m, (int, float)) and math.isfinite(surface_margin_m)
+                and 0 <= surface_margin_m <= 0.5):
+            raise ValueError(f"surface_margin_m must be in [0, 0.5] m, got {surface_margin_m!r}")
         if not isinstance(params, BarrierParams):
             raise TypeError(f"params must be a BarrierParams, got {type(params).__name__}")
         if not (isinstance(penalty, (int, float)) and math.isfinite(penalty) and penalty >= 0):
             raise ValueError(f"penalty must be a finite number >= 0, got {penalty!r}")
         params.accel_max(config)  # raises now if the limits cannot beat the disturbance
-        self.config = config
+        self.env_config = config
+        # The barriers read d_s from config.min_clearance_m: the shield keeps its margin
+        # on top of the task's (the envelope moves with attitude faster than the rows see).
+        self.config = dataclasses.replace(config, min_clearance_m=config.min_clearance_m + surface_margin_m)
+        self.horizons_s = h
+        if not (isinstance(lag_s, (int, float)) and math.isfinite(lag_s) and 0 <= lag_s <= 1.0):
+            raise ValueError(f"lag_s must be in [0, 1] s, got {lag_s!r}")
+        self.lag_s = float(lag_s)
+        if not (isinstance(rate_weight, (int, float)) and math.isfinite(rate_weight) and rate_weight >= 0):
+            raise ValueError(f"rate_weight must be a finite number >= 0, got {rate_weight!r}")
+        self.rate_weight = float(rate_weight)
+        self.surface_margin_m = float(surface_margin_m)
         self.layout = layout
         self.params = params
         self.penalty = float(penalty)
@@ -170,16 +271,20 @@ class ShieldCore:
         if bad.any():
             raise ValueError(f"action has NaN or inf at entries {np.argwhere(bad).tolist()}: {action}")
         a0 = np.clip(action.astype(np.float64), -1.0, 1.0)
-        A, b = cbf_rows(obs, self.fast_layout, self.config, self.params)  # (n, m, 3), (n, m)
+        n = action.shape[0]
+        pred = predict_obs(obs.reshape(n, -1), self.fast_layout, self.config, self.horizons_s, self.lag_s)
+        A, b = cbf_rows(pred, self.fast_layout, self.config, self.params)  # (n, K, m, 3), (n, K, m)
+        A = A.reshape(n, -1, 3)
+        b = b.reshape(n, -1)
         lhs = np.einsum("nmi,ni->nm", A, a0[:, :3] * self.scale[:3])
         violated = (lhs < b - ROW_TOL).any(axis=1)
-        n = action.shape[0]
         applied = action.astype(np.float32, copy=True)
         correction = np.zeros(n)
         feasible = np.ones(n, dtype=bool)
         slack = np.zeros(n)
         for i in np.flatnonzero(violated):
-            a_xyz, s, ok = self.qp.solve(a0[i, :3], A[i], b[i])
+            a_prev = obs[i, self.fast_layout["last_action"]][:3].astype(float)
+            a_xyz, s, ok = self.qp.solve(a0[i, :3], A[i], b[i], a_prev, self.rate_weight)
             new = a0[i].copy()
             new[:3] = a_xyz
             applied[i] = new.astype(np.float32)
@@ -205,17 +310,26 @@ class CBFShield(gym.Wrapper):
     """Gymnasium wrapper applying the CBF safety filter to every action.
 
     :param env: a TunnelFlight env (``gym.make("TunnelFlight-v0", ...)``, any wrappers).
-    :param params: barrier parameters; ``BarrierParams.default()`` (robust rows) unless given.
+    :param params: barrier parameters; ``shield_params()`` (``BarrierParams.default()``
+        with eps_m = 0.1 m, robust rows) unless given.
     :param penalty: reward penalty per unit of correction (action units), >= 0; 0 = none.
+    :param horizons_s: look-ahead times of the rows, 1 to 10 values in [0, 2] s.
+    :param surface_margin_m: extra clearance kept by the surface barriers, [0, 0.5] m.
+    :param lag_s: time the present acceleration is held in the prediction, [0, 1] s.
+    :param rate_weight: weight of |a - last_action|^2 in the QP when it intervenes, >= 0
+        (0 = pure nearest action).
     """
 
-    def __init__(self, env: gym.Env, params: BarrierParams | None = None, penalty: float = 0.0):
+    def __init__(self, env: gym.Env, params: BarrierParams | None = None, penalty: float = 0.0,
+                 horizons_s=DEFAULT_HORIZONS_S, surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M,
+                 lag_s: float = DEFAULT_LAG_S, rate_weight: float = 0.0):
         super().__init__(env)
         base = env.unwrapped
         for attr in ("config", "obs_layout"):
             if not hasattr(base, attr):
                 raise TypeError(f"CBFShield needs a TunnelFlight env (with .{attr}), got {base!r}")
-        self.core = ShieldCore(base.config, base.obs_layout, params or BarrierParams.default(), penalty)
+        self.core = ShieldCore(base.config, base.obs_layout, params or shield_params(), penalty,
+                               horizons_s, surface_margin_m, lag_s, rate_weight)
         self._obs: np.ndarray | None = None
 
     @property
@@ -257,19 +371,21 @@ class CBFShieldVector(gym.vector.VectorWrapper):
     action, so the shield passes it through and reports no intervention there.
 
     :param env: a TunnelFlight vector env.
-    :param params: barrier parameters (default ``BarrierParams.default()``).
-    :param penalty: reward penalty per unit of correction, >= 0.
+    :param params, penalty, horizons_s, surface_margin_m, lag_s, rate_weight: as CBFShield.
     """
 
     def __init__(self, env: gym.vector.VectorEnv, params: BarrierParams | None = None,
-                 penalty: float = 0.0):
+                 penalty: float = 0.0, horizons_s=DEFAULT_HORIZONS_S,
+                 surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float = DEFAULT_LAG_S,
+                 rate_weight: float = 0.0):
         super().__init__(env)
         base = env.unwrapped
         config = getattr(base, "config", None)
         layout = getattr(base, "obs_layout", None)
         if config is None or layout is None:
             raise TypeError(f"CBFShieldVector needs a TunnelFlight vector env (.config, .obs_layout), got {base!r}")
-        self.core = ShieldCore(config, layout, params or BarrierParams.default(), penalty)
+        self.core = ShieldCore(config, layout, params or shield_params(), penalty,
+                               horizons_s, surface_margin_m, lag_s, rate_weight)
         self._obs: np.ndarray | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
