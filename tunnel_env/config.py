@@ -118,12 +118,12 @@ class TunnelFlightConfig:
             "tunnel_width_m", "tunnel_height_m", "tunnel_length_m", "ceiling_a1",
             "physics_dt_s", "control_dt_s", "sphere_radius_m", "reward_length_scale_m",
             "max_tilt_rad", "max_speed_mps", "wind_time_constant_s", "sidewall_time_constant_s",
-            "hover_clearance_m", "thrust_ratio_cap", "proximity_hold_s",
+            "hover_clearance_m", "thrust_ratio_cap", "proximity_hold_s", "yaw_moment_coeff_m",
             "proximity_wall_center_m", "proximity_floor_center_m", "yaw_rate_limit_radps",
         ):
             _check_positive(name, getattr(self, name))
         for name in (
-            "yaw_moment_coeff_m", "motor_time_constant_s", "att_kp_nm_per_rad",
+            "motor_time_constant_s", "att_kp_nm_per_rad",
             "att_ki_nm_per_rad_s", "att_kd_nms_per_rad", "yaw_rate_kp_nms_per_rad",
             "ceiling_a2_cm", "sidewall_max_lateral_n", "sidewall_std_lateral_n",
             "sidewall_max_vertical_n", "sidewall_std_vertical_n", "sidewall_range_m",

@@ -39,7 +39,16 @@ from tunnel_env.geometry import (
     rotation_from_quat,
 )
 from tunnel_env.noise import channel_counter, innovation, ou_coeffs
-from tunnel_env.scenarios import TASK_CODE, ref_position, sphere_center
+from tunnel_env.scenarios import (
+    R_AMP,
+    R_BASE,
+    R_PERIOD,
+    R_PHASE,
+    R_SPEED,
+    TASK_CODE,
+    ref_position,
+    sphere_center,
+)
 
 # ---- state row ------------------------------------------------------------------------
 S_POS, S_VEL, S_QUAT, S_OMEGA = 0, 3, 6, 10
@@ -260,8 +269,9 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
 
     # ---- 1. inner loop ------------------------------------------------------------
     tilt = P_[P_TILT]
-    pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) / g, -tilt, tilt)
-    roll_des = _clip((ax_cmd * sy - ay_cmd * cy) / g, -tilt, tilt)
+    inv_g = 1.0 / g
+    pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) * inv_g, -tilt, tilt)
+    roll_des = _clip((ax_cmd * sy - ay_cmd * cy) * inv_g, -tilt, tilt)
     cc = max(r22, 0.2)  # cos(roll) cos(pitch); floor avoids blow-up if tilted far
     t_coll = _clip(m * (g + az_cmd) / cc, 0.0, 4.0 * tmax)
     e_r = roll_des - roll
@@ -278,9 +288,12 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
     # X mixer (rotor i at (sx_i d, sy_i d), spin sign k_i): solves sum T_i = t_coll,
     # sum sy_i d T_i = tau_x, sum -sx_i d T_i = tau_y, sum k_i km T_i = tau_z.
     alpha = P_[P_MALPHA]
+    mx = tau_x * (0.25 / d)
+    my = tau_y * (0.25 / d)
+    mz = tau_z * (0.25 / km)
+    base = 0.25 * t_coll
     for i in range(4):
-        cmd = (0.25 * t_coll + ARM_SIGN_Y[i] * tau_x / (4.0 * d)
-               - ARM_SIGN_X[i] * tau_y / (4.0 * d) + SPIN_SIGN[i] * tau_z / (4.0 * km))
+        cmd = base + ARM_SIGN_Y[i] * mx - ARM_SIGN_X[i] * my + SPIN_SIGN[i] * mz
         cmd = _clip(cmd, 0.0, tmax)
         s[S_ROTOR + i] += alpha * (cmd - s[S_ROTOR + i])
 
@@ -449,6 +462,26 @@ def _clearances(s, P_):
 
 
 @njit(cache=True)
+def _bounding_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs):
+    """Case I look-ahead rows p_ref(t + i dt) - p, sin(a + i b) by rotation recurrence
+    (error ~1e-15 per row against direct evaluation; row 0 is exact)."""
+    for j in range(3):
+        w = 2.0 * math.pi / refp[R_PERIOD + j]
+        th = w * t + refp[R_PHASE + j]
+        sn, cs = math.sin(th), math.cos(th)
+        sd, cd = math.sin(w * ctrl_dt), math.cos(w * ctrl_dt)
+        amp = refp[R_AMP + j]
+        base = refp[R_BASE + j]
+        pj = px if j == 0 else (py if j == 1 else pz)
+        for i in range(look + 1):
+            v = base + amp * sn
+            if j == 0:
+                v += refp[R_SPEED] * (t + i * ctrl_dt)
+            obs[27 + 3 * i + j] = v - pj
+            sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+
+
+@njit(cache=True)
 def observe_one(s, P_, refp, obs, info):
     """Write observation and the state-derived info numbers of state row s."""
     task = int(P_[P_TASK])
@@ -494,15 +527,19 @@ def observe_one(s, P_, refp, obs, info):
         info[I_EXCURSION] = -np.inf
     ctrl_dt = P_[P_CTRLDT]
     look = int(P_[P_LOOK])
-    for i in range(look + 1):
-        rx, ry, rz = ref_position(refp, task, t + i * ctrl_dt)
-        obs[27 + 3 * i] = rx - px
-        obs[28 + 3 * i] = ry - py
-        obs[29 + 3 * i] = rz - pz
-        if i == 0:
-            info[I_REFPOS] = rx
-            info[I_REFPOS + 1] = ry
-            info[I_REFPOS + 2] = rz
+    rx, ry, rz = ref_position(refp, task, t)
+    info[I_REFPOS] = rx
+    info[I_REFPOS + 1] = ry
+    info[I_REFPOS + 2] = rz
+    if task == 0:
+        # Look-ahead of the sinusoids by angle addition: 6 trig calls instead of 3 per row.
+        _bounding_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs)
+    else:
+        for i in range(look + 1):
+            rx, ry, rz = ref_position(refp, task, t + i * ctrl_dt)
+            obs[27 + 3 * i] = rx - px
+            obs[28 + 3 * i] = ry - py
+            obs[29 + 3 * i] = rz - pz
     err = math.sqrt((px - info[I_REFPOS]) ** 2 + (py - info[I_REFPOS + 1]) ** 2
                     + (pz - info[I_REFPOS + 2]) ** 2)
     info[I_TRACKERR] = err
