@@ -19,7 +19,7 @@ from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 # Where shipped learned policies live (train/policies/<task>_<shield mode>/).
 SHIPPED_POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policies"
 # Summary fields that measure wall-clock time: they differ between runs and backends.
-TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms")
+TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")
 
 
 def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
@@ -246,9 +246,13 @@ def run_hover_search(job: HoverSearchJob) -> dict:
 
 
 def run_job(job: EpisodeJob | HoverSearchJob) -> dict:
-    """Entry point for every backend."""
+    """Entry point for every backend; adds the job's wall time (``job_wall_s``)."""
+    t0 = time.perf_counter()
     if isinstance(job, HoverSearchJob):
-        return run_hover_search(job)
-    if isinstance(job, EpisodeJob):
-        return run_episode(job)
-    raise TypeError(f"run_job takes an EpisodeJob or HoverSearchJob, got {type(job).__name__}")
+        out = run_hover_search(job)
+    elif isinstance(job, EpisodeJob):
+        out = run_episode(job)
+    else:
+        raise TypeError(f"run_job takes an EpisodeJob or HoverSearchJob, got {type(job).__name__}")
+    out["summary"]["job_wall_s"] = time.perf_counter() - t0
+    return out
