@@ -109,7 +109,7 @@ def test_job_validation():
 def _rows():
     rows = []
     for seed, (te, keep) in enumerate([(0.5, True), (0.6, True), (0.7, False)]):
-        rows.append({"case": "case1", "controller": "mpc_cbf", "seed": seed,
+        rows.append({"case": "case1", "controller": "mpc_cbf", "seed": seed, "steps": 1000,
                      "maintain_boundary": keep, "tracking_error_rms_m": te,
                      "control_effort": 1.0, "control_smoothness": 0.1,
                      "largest_excursion_m": 0.0, "cost_rate": 0.0,
