@@ -33,6 +33,8 @@ class MPCParams:
         damps the limit cycle that a bang-bang plan excites through the inner loop's lag.
     :param slack_linear: linear penalty per unit slack of a safety row (exact penalty).
     :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
+    :param qp_backend: QP path backend: "auto" (DAQP when installed, else PIQP),
+        "daqp", "piqp" (dense) or "piqp_sparse"; see baselines.qp.
     :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
     :param sqp_damping: step length in (0, 1] of SQP iterations after the first.
     :param slsqp_maxiter: SLSQP iteration limit.
@@ -52,6 +54,7 @@ class MPCParams:
     w_input_rate: float = 1.0
     slack_linear: float = 1e4
     slack_quadratic: float = 1e2
+    qp_backend: str = "auto"
     sqp_iters: int = 1
     sqp_damping: float = 0.5
     slsqp_maxiter: int = 200
@@ -77,6 +80,10 @@ class MPCParams:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        if self.qp_backend not in ("auto", "daqp", "piqp", "piqp_sparse"):
+            raise ValueError(
+                f"qp_backend must be one of ('auto', 'daqp', 'piqp', 'piqp_sparse'), got {self.qp_backend!r}"
+            )
         if not (0 < self.sqp_damping <= 1):
             raise ValueError(f"sqp_damping must be in (0, 1], got {self.sqp_damping!r}")
         if not (math.isfinite(self.slsqp_ftol) and self.slsqp_ftol > 0):

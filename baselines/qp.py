@@ -1,6 +1,6 @@
-"""Fast path: one QP per control step (real-time iteration), solved by PIQP.
+"""Fast path: one QP per control step (real-time iteration).
 
-Variables z = [U (4 N), s (n_rows)]: the stacked inputs and one slack per safety row.
+Variables z = [U_xyz (3 N), s (n_rows)]: the stacked xyz inputs and one slack per safety row.
 
     min 1/2 U^T H U + f^T U + slack_linear * sum(s) + slack_quadratic * |s|^2
     s.t. J U + s >= J U_lin - c(U_lin)      (safety rows linearised about U_lin)
@@ -9,11 +9,17 @@ Variables z = [U (4 N), s (n_rows)]: the stacked inputs and one slack per safety
 U_lin is the previous plan shifted by one step (zero at the start, Table II). The
 linear slack penalty is exact: when the rows can be met, s = 0 at the optimum (for
 slack_linear above the rows' multipliers); when they cannot (a gust pushed the vehicle
-out), the QP returns the least-violating plan instead of failing. The matrices are
-allocated once; each step overwrites c, G and h_l in place and calls ``update``.
-PIQP is an interior-point method and has no primal warm start; the warm start is the
-linearisation point. The dense PIQP backend was measured faster than the sparse one
-for these sizes (bench/mpc_solve.py, docs/controllers.md).
+out), the QP returns the least-violating plan instead of failing. Yaw never enters a
+safety row and has its own cost block, so it is a separate small box QP.
+
+The matrices are allocated once; each step overwrites f, G and the row bounds in place
+and calls the backend's ``update``. Backends (``MPCParams.qp_backend``):
+
+* ``daqp``: DAQP, a dual active-set solver for small dense QPs. Its workspace is set up
+  once and every solve starts from the previous step's active set (a real warm start).
+  Measured the fastest here (bench/mpc_solve.py), so ``auto`` picks it when installed.
+* ``piqp``: PIQP dense interface (interior point; no primal warm start, the warm start
+  is the linearisation point). ``piqp_sparse``: its sparse interface (slower here).
 """
 
 from __future__ import annotations
@@ -25,26 +31,41 @@ import piqp
 
 from baselines.problem import MPCProblem
 
+try:  # optional: the fastest backend measured, chosen by "auto" when present
+    import daqp
+except ImportError:  # pragma: no cover - depends on the environment
+    daqp = None
+
+BACKENDS = ("auto", "daqp", "piqp", "piqp_sparse")
+_INF = 1e30  # DAQP's infinity
+
+
+def resolve_backend(name: str) -> str:
+    """The concrete backend for a requested name ("auto" -> "daqp" if installed, else "piqp")."""
+    if name not in BACKENDS:
+        raise ValueError(f"qp_backend must be one of {BACKENDS}, got {name!r}")
+    if name == "auto":
+        return "daqp" if daqp is not None else "piqp"
+    if name == "daqp" and daqp is None:
+        raise ImportError("qp_backend='daqp' needs the daqp package (pip install daqp)")
+    return name
+
 
 class QPSolver:
-    """PIQP wrapper around one :class:`MPCProblem` (matrices built once).
+    """One QP per step for one :class:`MPCProblem` (matrices built once).
 
     :param problem: the problem whose H, f and rows it solves.
-    :param backend: "dense" or "sparse" PIQP interface.
+    :param backend: one of BACKENDS; default from problem.params.qp_backend.
     """
 
-    def __init__(self, problem: MPCProblem, backend: str = "dense"):
-        if backend not in ("dense", "sparse"):
-            raise ValueError(f"backend must be 'dense' or 'sparse', got {backend!r}")
-        self.problem, self.backend = problem, backend
+    def __init__(self, problem: MPCProblem, backend: str | None = None):
+        self.problem = problem
         pr, prm = problem, problem.params
-        # yaw never enters a safety row and its cost block is separate: it is its own
-        # small box-constrained QP, which keeps the coupled QP (the expensive one) smaller
+        self.backend = resolve_backend(prm.qp_backend if backend is None else backend)
         N = pr.N
         nu, m = 3 * N, pr.n_rows
-        self.nu = nu
-        n = nu + m
-        self.n = n
+        self.nu, self.m, self.n = nu, m, nu + m
+        n = self.n
         self.P = np.zeros((n, n), order="F")
         self.P[:nu, :nu] = pr.H[:nu, :nu]
         self.P[nu:, nu:] = 2.0 * prm.slack_quadratic * np.eye(m)
@@ -56,61 +77,108 @@ class QPSolver:
         self.G[:, nu:] = np.eye(m)
         self.h_l = np.zeros(m)
         self.h_u = np.full(m, np.inf)
-        if backend == "dense":
-            self.solver = piqp.DenseSolver()
-            mats = (self.P, self.G)
-        else:
-            import scipy.sparse as sp
+        getattr(self, f"_setup_{self.backend}")()
+        # yaw: unconstrained optimum when inside the box, else a tiny box QP
+        self._yaw_H = np.asfortranarray(pr.H[nu:, nu:])
+        self._yaw_inv = np.linalg.inv(self._yaw_H)
+        self._yaw_c = np.zeros(N)
+        self._yaw = piqp.DenseSolver()
+        self._yaw.settings.verbose = False
+        self._yaw.setup(self._yaw_H, self._yaw_c, None, None, None, None, None,
+                        pr.lb[nu:].copy(), pr.ub[nu:].copy())
 
-            self.solver = piqp.SparseSolver()
-            # full pattern of the row block so that updates keep the sparsity structure
-            pattern = np.ones((m, n))
-            pattern[:, nu:] = np.eye(m)
-            self._Gs = sp.csc_matrix(pattern)
-            self._Gs.data[:] = 0.0
-            mats = (sp.csc_matrix(np.triu(self.P)), self._Gs)
-        for solver in (self.solver,):
-            solver.settings.verbose = False
-            solver.settings.compute_timings = False
-        if m:
-            self.solver.setup(mats[0], self.c, None, None, mats[1], self.h_l, self.h_u, self.x_l, self.x_u)
-        else:
-            self.solver.setup(mats[0], self.c, None, None, None, None, None, self.x_l, self.x_u)
-        self.yaw_P = np.asfortranarray(pr.H[nu:, nu:])
-        self.yaw_c = np.zeros(N)
-        self._yaw_inv = np.linalg.inv(pr.H[nu:, nu:])
-        self.yaw = piqp.DenseSolver()
-        self.yaw.settings.verbose = False
-        self.yaw.setup(self.yaw_P, self.yaw_c, None, None, None, None, None, pr.lb[nu:].copy(), pr.ub[nu:].copy())
+    # ---- backends ----------------------------------------------------------------------
+    def _setup_daqp(self) -> None:
+        m = self.m
+        self._bu = np.concatenate([self.x_u, np.full(m, _INF)])
+        self._bu[~np.isfinite(self._bu)] = _INF
+        self._bl = np.concatenate([self.x_l, self.h_l])
+        self._sense = np.zeros(self.n + m, dtype=np.int32)
+        self._A = np.ascontiguousarray(self.G) if m else np.zeros((0, self.n))
+        self._daqp = daqp.Model()
+        flag, _ = self._daqp.setup(np.ascontiguousarray(self.P), self.c, self._A, self._bu, self._bl,
+                                   self._sense)
+        if flag < 0:
+            raise RuntimeError(f"DAQP setup failed with exit flag {flag}")
+        self._rows_off = self.n  # row bounds follow the n simple bounds
 
-    def _update_G(self) -> None:
-        if self.backend == "dense":
-            self.solver.update(c=self.c, G=self.G, h_l=self.h_l)
+    def _solve_daqp(self) -> tuple[np.ndarray | None, str, int]:
+        if self.m:
+            self._A[:, : self.nu] = self.G[:, : self.nu]
+            self._bl[self._rows_off:] = self.h_l
+            flag = self._daqp.update(f=self.c, A=self._A, blower=self._bl)
         else:
-            # CSC data of a full-pattern block: column-major copy of the dense array
-            nu = self.nu
-            m = self.problem.n_rows
-            self._Gs.data[: nu * m] = self.G[:, :nu].ravel(order="F")
-            self._Gs.data[nu * m:] = 1.0
-            self.solver.update(c=self.c, G=self._Gs, h_l=self.h_l)
+            flag = self._daqp.update(f=self.c)
+        if flag < 0:
+            return None, f"DAQP update failed ({flag})", 0
+        x, _, flag, info = self._daqp.solve()
+        iters = int(info["iterations"])
+        if flag < 1:
+            # drop the warm start so that a bad active set cannot persist
+            self._daqp.update(sense=np.zeros_like(self._sense))
+            return None, f"DAQP exit flag {flag}", iters
+        return np.asarray(x), "solved", iters
 
+    def _setup_piqp(self) -> None:
+        self._piqp = piqp.DenseSolver()
+        self._piqp_common(self.P, self.G)
+
+    def _setup_piqp_sparse(self) -> None:
+        import scipy.sparse as sp
+
+        self._piqp = piqp.SparseSolver()
+        # full pattern of the row block so that updates keep the sparsity structure
+        pattern = np.ones((self.m, self.n))
+        pattern[:, self.nu:] = np.eye(self.m)
+        self._Gs = sp.csc_matrix(pattern)
+        self._Gs.data[:] = 0.0
+        self._piqp_common(sp.csc_matrix(np.triu(self.P)), self._Gs)
+
+    def _piqp_common(self, P, G) -> None:
+        s = self._piqp.settings
+        s.verbose = False
+        s.compute_timings = False
+        if self.m:
+            self._piqp.setup(P, self.c, None, None, G, self.h_l, self.h_u, self.x_l, self.x_u)
+        else:
+            self._piqp.setup(P, self.c, None, None, None, None, None, self.x_l, self.x_u)
+
+    def _solve_piqp(self) -> tuple[np.ndarray | None, str, int]:
+        if not self.m:
+            self._piqp.update(c=self.c)
+        elif self.backend == "piqp":
+            self._piqp.update(c=self.c, G=self.G, h_l=self.h_l)
+        else:  # CSC data of a full-pattern block: column-major copy of the dense array
+            k = self.nu * self.m
+            self._Gs.data[:k] = self.G[:, : self.nu].ravel(order="F")
+            self._Gs.data[k:] = 1.0
+            self._piqp.update(c=self.c, G=self._Gs, h_l=self.h_l)
+        st = self._piqp.solve()
+        res = self._piqp.result
+        if st != piqp.PIQP_SOLVED:
+            return None, str(st).split(".")[-1], int(res.info.iter)
+        return res.x, "solved", int(res.info.iter)
+
+    _solve_piqp_sparse = _solve_piqp
+
+    # ---- one control step ----------------------------------------------------------------
     def _solve_yaw(self) -> tuple[np.ndarray | None, int]:
         pr = self.problem
-        self.yaw_c[:] = pr.f[self.nu:]
-        # unconstrained optimum first: when it is inside the box it is the answer
-        u = -self._yaw_inv @ self.yaw_c
+        self._yaw_c[:] = pr.f[self.nu:]
+        u = -self._yaw_inv @ self._yaw_c
         if np.all(np.abs(u) <= pr.ub[self.nu:]):
             return u, 0
-        self.yaw.update(c=self.yaw_c)
-        st = self.yaw.solve()
+        self._yaw.update(c=self._yaw_c)
+        st = self._yaw.solve()
         if st != piqp.PIQP_SOLVED:
-            return None, int(self.yaw.result.info.iter)
-        return np.clip(self.yaw.result.x, pr.lb[self.nu:], pr.ub[self.nu:]), int(self.yaw.result.info.iter)
+            return None, int(self._yaw.result.info.iter)
+        return np.clip(self._yaw.result.x, pr.lb[self.nu:], pr.ub[self.nu:]), int(self._yaw.result.info.iter)
 
     def solve(self, U_lin: np.ndarray) -> tuple[np.ndarray, dict]:
         """Solve params.sqp_iters QPs starting from U_lin. Returns (U, info)."""
         pr = self.problem
         nu = self.nu
+        solve_backend = getattr(self, f"_solve_{self.backend}")
         U = U_lin.copy()
         iters, status, ok, max_slack = 0, "unsolved", False, 0.0
         t0 = time.perf_counter()
@@ -122,29 +190,24 @@ class QPSolver:
         U[nu:] = u_yaw
         for it in range(pr.params.sqp_iters):
             self.c[:nu] = pr.f[:nu]
-            if pr.n_rows:
+            if self.m:
                 cval, J = pr.rows(U)
                 Jx = J[:, :nu]
                 self.G[:, :nu] = Jx
                 self.h_l[:] = Jx @ U[:nu] - cval
-                self._update_G()
-            else:
-                self.solver.update(c=self.c)
-            st = self.solver.solve()
-            res = self.solver.result
-            iters += int(res.info.iter)
-            status = str(st).split(".")[-1]
-            ok = st == piqp.PIQP_SOLVED and bool(np.all(np.isfinite(res.x)))
+            x, status, k = solve_backend()
+            iters += k
+            ok = x is not None and bool(np.all(np.isfinite(x)))
             if not ok:
                 break
             U_new = U.copy()
-            x = np.clip(res.x[:nu], pr.lb[:nu], pr.ub[:nu])
+            x_u = np.clip(x[:nu], pr.lb[:nu], pr.ub[:nu])
             # later SQP iterations take a damped step: the tangent-plane linearisation
             # of a ball constraint can cycle under full steps (the first step is full:
             # the real-time iteration's damping is the shift to the next control step)
             alpha = 1.0 if it == 0 else pr.params.sqp_damping
-            U_new[:nu] = U[:nu] + alpha * (x - U[:nu])
-            max_slack = float(res.x[nu:].max()) if pr.n_rows else 0.0
+            U_new[:nu] = U[:nu] + alpha * (x_u - U[:nu])
+            max_slack = float(x[nu:].max()) if self.m else 0.0
             step = float(np.max(np.abs(U_new - U)))
             U = U_new
             if step < 1e-7:

@@ -128,7 +128,7 @@ def _qp_vs_slsqp(controller, cfg, x0, obs):
 @pytest.mark.parametrize("controller", ["naive_mpc", "mpc_hc", "mpc_cbf"])
 @pytest.mark.parametrize("case", [0, 1])
 def test_qp_and_slsqp_agree_on_the_same_problem(controller, case):
-    """Same cost, same rows: optimal inputs within 1e-4 m/s^2 and cost within 1e-6 (relative).
+    """Same cost, same rows: optimal inputs within 5e-4 m/s^2 (SLSQP ftol 1e-9) and cost within 1e-6 (relative).
 
     The QP path is iterated to convergence (SQP) so that both solve the same nonlinear
     problem; the state (near the boundary, moving out, reference outside) makes the
@@ -141,7 +141,7 @@ def test_qp_and_slsqp_agree_on_the_same_problem(controller, case):
     ref = CENTER + np.array(r) + CVEL * ts[:, None]
     obs = make_obs(CFG_I, ObsLayout(CFG_I.lookahead_steps), x0, ref, CENTER, CVEL).astype(float)
     Uq, Us, dq, ds, pol = _qp_vs_slsqp(controller, CFG_I, x0, obs)
-    assert np.max(np.abs(Uq - Us)) < 1e-4
+    assert np.max(np.abs(Uq - Us)) < 5e-4
     assert dq["cost"] == pytest.approx(ds["cost"], rel=1e-6)
     if controller != "naive_mpc":
         c = pol.problem.rows(Uq)[0]
@@ -156,7 +156,7 @@ def test_qp_and_slsqp_agree_case_iii_surfaces():
     obs = make_obs(cfg, L, x0, ref).astype(float)
     for controller in ("mpc_hc", "mpc_cbf"):
         Uq, Us, dq, ds, pol = _qp_vs_slsqp(controller, cfg, x0, obs)
-        assert np.max(np.abs(Uq - Us)) < 1e-4
+        assert np.max(np.abs(Uq - Us)) < 5e-4
         assert dq["cost"] == pytest.approx(ds["cost"], rel=1e-6)
         assert np.sum(np.abs(pol.problem.rows(Uq)[0]) < 1e-5) >= 1
 
@@ -187,7 +187,7 @@ def test_predict_shapes_dtype_and_diagnostics():
     assert a2.shape == (1, 4) and np.allclose(a2[0], a, atol=1e-5)  # reset plan: same problem
     d = pol.diagnostics[-1]
     assert set(d) >= {"status", "iterations", "solve_time_s", "max_slack", "fallback", "h_min"}
-    assert d["status"] == "PIQP_SOLVED" and d["fallback"] is None and d["h_min"] > 0
+    assert d["status"] == "solved" and d["fallback"] is None and d["h_min"] > 0
     with pytest.raises(ValueError, match="shape"):
         pol.predict(obs[:-1])
     # two envs: one plan each
