@@ -240,7 +240,7 @@ def _violations(task: str, policy: str, shielded: bool, seeds: range, steps: int
     return bad, worst
 
 
-CASE3_SEEDS = range(16)
+CASE3_SEEDS = range(24)
 
 
 @pytest.mark.parametrize("policy", ["random", "push", "turning"])

@@ -19,15 +19,19 @@ moves the rotor disks up to ~0.1 m and the ceiling effect pulls harder close in.
 
 If a0 satisfies every row, the agent's action is passed on unchanged (bit for bit:
 the shield is the identity wherever no condition binds). Otherwise the shield
-solves, with PIQP,
+solves, with PIQP, for the target t = (a0 + mu a_last) / (1 + mu) (a_last the
+previous applied action from the observation; ``rate_weight`` mu, default 1, 0 gives
+the pure nearest action),
 
-    min_{a, s}  |a_xyz - a0_xyz|^2 + w1 sum(s) + w2 |s|^2
+    min_{a, s}  |a_xyz - t_xyz|^2 + w1 sum(s) + w2 |s|^2
     s.t.        (A_i L / |A_i L|) . a_xyz + s_i >= b_i / |A_i L|,   -1 <= a <= 1,  s >= 0
 
 Metric: Euclidean in the action space (each axis scaled by its acceleration limit;
 with the default equal xy and z limits this is also Euclidean in m/s^2). Rows are
 normalised so the slack ``s`` is comparable across rows (unit: action units along
-the row normal). The yaw entry is never touched (no barrier depends on it). The
+the row normal). No barrier depends on yaw; with ``hold_yaw`` (default) an
+intervening shield sets the yaw command to 0, because yaw torque competes with
+thrust for the rotors (see DEFAULT_RATE_WEIGHT for the measurement). The
 slack is an exact (L1) penalty, w1 = SLACK_WEIGHT: it is zero whenever some action
 within the input bounds satisfies every row. When none does (``shield_feasible``
 False, ``shield_slack`` the largest violation left), the least-violation point lies
@@ -76,6 +80,11 @@ ROW_TOL = 1e-9
 DEFAULT_HORIZONS_S = (0.2, 0.5)
 DEFAULT_SURFACE_MARGIN_M = 0.2
 DEFAULT_LAG_S = 0.2  # measured: a horizontal step command is ~90 % realised after 0.2-0.25 s
+# When it intervenes the QP target is (a0 + mu a_last) / (1 + mu), and the yaw command
+# is set to 0: bang-bang corrections and yaw torque saturate the rotor mixer, whose
+# clipping then adds thrust (measured: Case III random policy, 32 seeds, wind at its
+# bound: 2 collisions with neither, none with both, smallest clearance 0.27 m).
+DEFAULT_RATE_WEIGHT = 1.0
 
 
 def shield_params() -> BarrierParams:
@@ -227,7 +236,7 @@ class ShieldCore:
     def __init__(self, config: TunnelFlightConfig, layout: ObsLayout, params: BarrierParams,
                  penalty: float, horizons_s=DEFAULT_HORIZONS_S,
                  surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float = DEFAULT_LAG_S,
-                 rate_weight: float = 0.0) -> None:
+                 rate_weight: float = DEFAULT_RATE_WEIGHT, hold_yaw: bool = True) -> None:
         h = np.asarray(horizons_s, dtype=float)
         if h.ndim != 1 or h.size < 1 or h.size > 10 or not np.all(np.isfinite(h)) or np.any(h < 0) or np.any(h > 2.0):
             raise ValueError(f"horizons_s must be 1 to 10 look-ahead times in [0, 2] s, got {horizons_s!r}")
@@ -250,6 +259,9 @@ class ShieldCore:
         if not (isinstance(rate_weight, (int, float)) and math.isfinite(rate_weight) and rate_weight >= 0):
             raise ValueError(f"rate_weight must be a finite number >= 0, got {rate_weight!r}")
         self.rate_weight = float(rate_weight)
+        if not isinstance(hold_yaw, bool):
+            raise ValueError(f"hold_yaw must be a bool, got {hold_yaw!r}")
+        self.hold_yaw = hold_yaw
         self.surface_margin_m = float(surface_margin_m)
         self.layout = layout
         self.params = params
@@ -287,6 +299,8 @@ class ShieldCore:
             a_xyz, s, ok = self.qp.solve(a0[i, :3], A[i], b[i], a_prev, self.rate_weight)
             new = a0[i].copy()
             new[:3] = a_xyz
+            if self.hold_yaw:
+                new[3] = 0.0
             applied[i] = new.astype(np.float32)
             correction[i] = float(np.linalg.norm(new - a0[i]))
             feasible[i] = ok and s <= SLACK_TOL
@@ -316,20 +330,22 @@ class CBFShield(gym.Wrapper):
     :param horizons_s: look-ahead times of the rows, 1 to 10 values in [0, 2] s.
     :param surface_margin_m: extra clearance kept by the surface barriers, [0, 0.5] m.
     :param lag_s: time the present acceleration is held in the prediction, [0, 1] s.
-    :param rate_weight: weight of |a - last_action|^2 in the QP when it intervenes, >= 0
-        (0 = pure nearest action).
+    :param rate_weight: weight mu of |a - last_action|^2 in the QP when it intervenes,
+        >= 0 (0 = the pure nearest action; default 1).
+    :param hold_yaw: when it intervenes, also set the yaw command to 0 (default True).
     """
 
     def __init__(self, env: gym.Env, params: BarrierParams | None = None, penalty: float = 0.0,
                  horizons_s=DEFAULT_HORIZONS_S, surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M,
-                 lag_s: float = DEFAULT_LAG_S, rate_weight: float = 0.0):
+                 lag_s: float = DEFAULT_LAG_S, rate_weight: float = DEFAULT_RATE_WEIGHT,
+                 hold_yaw: bool = True):
         super().__init__(env)
         base = env.unwrapped
         for attr in ("config", "obs_layout"):
             if not hasattr(base, attr):
                 raise TypeError(f"CBFShield needs a TunnelFlight env (with .{attr}), got {base!r}")
         self.core = ShieldCore(base.config, base.obs_layout, params or shield_params(), penalty,
-                               horizons_s, surface_margin_m, lag_s, rate_weight)
+                               horizons_s, surface_margin_m, lag_s, rate_weight, hold_yaw)
         self._obs: np.ndarray | None = None
 
     @property
@@ -371,13 +387,13 @@ class CBFShieldVector(gym.vector.VectorWrapper):
     action, so the shield passes it through and reports no intervention there.
 
     :param env: a TunnelFlight vector env.
-    :param params, penalty, horizons_s, surface_margin_m, lag_s, rate_weight: as CBFShield.
+    :param params, penalty, horizons_s, surface_margin_m, lag_s, rate_weight, hold_yaw: as CBFShield.
     """
 
     def __init__(self, env: gym.vector.VectorEnv, params: BarrierParams | None = None,
                  penalty: float = 0.0, horizons_s=DEFAULT_HORIZONS_S,
                  surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float = DEFAULT_LAG_S,
-                 rate_weight: float = 0.0):
+                 rate_weight: float = DEFAULT_RATE_WEIGHT, hold_yaw: bool = True):
         super().__init__(env)
         base = env.unwrapped
         config = getattr(base, "config", None)
@@ -385,7 +401,7 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         if config is None or layout is None:
             raise TypeError(f"CBFShieldVector needs a TunnelFlight vector env (.config, .obs_layout), got {base!r}")
         self.core = ShieldCore(config, layout, params or shield_params(), penalty,
-                               horizons_s, surface_margin_m, lag_s, rate_weight)
+                               horizons_s, surface_margin_m, lag_s, rate_weight, hold_yaw)
         self._obs: np.ndarray | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
