@@ -3,10 +3,14 @@
     python bench/env_step.py [--repeats 7] [--steps 20000] [--vec-steps 200]
 
 Both single envs are made with ``gym.make`` (same wrappers: TimeLimit, OrderEnforcing,
-PassiveEnvChecker) and stepped with a fixed zero action, resetting on episode end;
-each repeat times ``--steps`` steps; the median of the repeats is reported. TunnelFlight
-runs with all effects on (the defaults). The vector env is made with
-``gym.make_vec(..., vectorization_mode="vector_entry_point")``.
+PassiveEnvChecker). Pendulum gets a zero action; TunnelFlight (all effects on, the
+defaults, Case I) is flown by a crude vectorised tracking law so that episodes run their
+full length instead of drifting into a wall in a few seconds (a collided step stops
+early and would flatter the number). Only the ``step`` calls are timed (the policy and
+resets are not). Repeats alternate between the two envs so that load from other
+processes hits both alike; medians are reported, wall time and CPU time
+(``process_time``, which excludes waiting for other processes on a shared machine).
+The vector env is made with ``gym.make_vec(..., vectorization_mode="vector_entry_point")``.
 """
 
 from __future__ import annotations
@@ -19,46 +23,62 @@ import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401
+from tunnel_env.layout import ObsLayout
+
+LAYOUT = ObsLayout(20)
 
 
-def time_single(env_id: str, steps: int, repeats: int, **kwargs) -> float:
-    """Median steps/s of ``env_id`` made by gym.make over ``repeats`` runs."""
-    env = gym.make(env_id, **kwargs)
-    action = np.zeros(env.action_space.shape, dtype=np.float32)
-    env.reset(seed=0)
-    for _ in range(200):  # warm-up (and numba compilation)
-        _, _, te, tr, _ = env.step(action)
+def tracking_law(obs: np.ndarray) -> np.ndarray:
+    """PD on the one-step-ahead reference; works on (90,) or (N, 90) observations."""
+    ref = obs[..., LAYOUT["ref_rel_m"]][..., 3:6]
+    vel = obs[..., LAYOUT["vel_mps"]]
+    acc = (1.0 * ref - 1.5 * vel) / 3.0
+    yaw = -obs[..., LAYOUT["euler_rad"]][..., 2] - obs[..., LAYOUT["omega_radps"]][..., 2]
+    return np.clip(np.concatenate([acc, yaw[..., None]], -1), -1, 1).astype(np.float32)
+
+
+def time_single(env_id: str, steps: int, policy=None) -> tuple[float, float]:
+    """(steps/s wall, CPU us/step) of ``steps`` env.step calls of ``env_id`` (gym.make)."""
+    env = gym.make(env_id)
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    obs, _ = env.reset(seed=0)
+    for _ in range(200):  # warm-up (and numba compilation / cache load)
+        obs, _, te, tr, _ = env.step(zero if policy is None else policy(obs))
         if te or tr:
-            env.reset()
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            _, _, te, tr, _ = env.step(action)
-            if te or tr:
-                env.reset()
-        rates.append(steps / (time.perf_counter() - t0))
+            obs, _ = env.reset()
+    wall = cpu = 0.0
+    for _ in range(steps):
+        a = zero if policy is None else policy(obs)
+        t0, c0 = time.perf_counter(), time.process_time()
+        obs, _, te, tr, _ = env.step(a)
+        wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        if te or tr:
+            obs, _ = env.reset()
     env.close()
-    return statistics.median(rates)
+    return steps / wall, cpu / steps * 1e6
 
 
-def time_vector(num_envs: int, steps: int, repeats: int) -> float:
-    """Median env-steps/s of the native vector env with ``num_envs`` envs."""
+def time_vector(num_envs: int, steps: int, repeats: int) -> tuple[float, float, float]:
+    """Median (env-steps/s wall, CPU us per env-step over all threads, termination rate)."""
     envs = gym.make_vec("TunnelFlight-v0", num_envs=num_envs,
                         vectorization_mode="vector_entry_point")
-    envs.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = (0.2 * rng.uniform(-1, 1, (steps, num_envs, 4))).astype(np.float32)
-    for k in range(10):
-        envs.step(actions[k])
-    rates = []
+    rates, cpus, terms = [], [], 0
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        for k in range(steps):
-            envs.step(actions[k])
-        rates.append(steps * num_envs / (time.perf_counter() - t0))
+        obs, _ = envs.reset(seed=0)
+        obs, *_ = envs.step(tracking_law(obs))
+        wall = cpu = 0.0
+        for _ in range(steps):
+            a = tracking_law(obs)
+            t0, c0 = time.perf_counter(), time.process_time()
+            obs, _, term, _, _ = envs.step(a)
+            wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            terms += int(term.sum())
+        rates.append(steps * num_envs / wall)
+        cpus.append(cpu / (steps * num_envs) * 1e6)
     envs.close()
-    return statistics.median(rates)
+    return statistics.median(rates), statistics.median(cpus), terms / (repeats * steps * num_envs)
 
 
 def main() -> None:
@@ -69,21 +89,27 @@ def main() -> None:
     ap.add_argument("--num-envs", type=int, nargs="*", default=[1, 64, 1024, 4096])
     args = ap.parse_args()
 
-    # Interleave the two single envs so that load from other processes hits both alike.
     tf, pend = [], []
     for _ in range(args.repeats):
-        pend.append(time_single("Pendulum-v1", args.steps, 1))
-        tf.append(time_single("TunnelFlight-v0", args.steps, 1))
-    p_med, t_med = statistics.median(pend), statistics.median(tf)
-    print(f"Pendulum-v1      gym.make: {p_med:10.0f} steps/s ({1e6 / p_med:6.2f} us/step)")
-    print(f"TunnelFlight-v0  gym.make: {t_med:10.0f} steps/s ({1e6 / t_med:6.2f} us/step)")
-    print(f"cost ratio TunnelFlight / Pendulum: {p_med / t_med:.2f}x (target <= 2x)")
-    ratios = [p / t for p, t in zip(pend, tf, strict=True)]
-    print(f"  per-repeat ratios: {', '.join(f'{r:.2f}' for r in ratios)}")
+        pend.append(time_single("Pendulum-v1", args.steps))
+        tf.append(time_single("TunnelFlight-v0", args.steps, tracking_law))
+    p_med = statistics.median(r for r, _ in pend)
+    t_med = statistics.median(r for r, _ in tf)
+    p_cpu = statistics.median(c for _, c in pend)
+    t_cpu = statistics.median(c for _, c in tf)
+    print(f"Pendulum-v1      gym.make: {p_med:10.0f} steps/s wall ({1e6 / p_med:6.2f} us), "
+          f"{p_cpu:6.2f} us CPU per step")
+    print(f"TunnelFlight-v0  gym.make: {t_med:10.0f} steps/s wall ({1e6 / t_med:6.2f} us), "
+          f"{t_cpu:6.2f} us CPU per step")
+    print(f"cost ratio TunnelFlight / Pendulum: wall {p_med / t_med:.2f}x, "
+          f"CPU {t_cpu / p_cpu:.2f}x (target <= 2x)")
+    ratios = [p[0] / t[0] for p, t in zip(pend, tf, strict=True)]
+    print(f"  per-repeat wall ratios: {', '.join(f'{r:.2f}' for r in ratios)}")
     for n in args.num_envs:
         steps = max(args.vec_steps, 20000 // n)
-        rate = time_vector(n, steps, args.repeats)
-        print(f"vector env {n:5d} envs: {rate:12.0f} env-steps/s")
+        rate, cpu, term = time_vector(n, steps, args.repeats)
+        print(f"vector env {n:5d} envs: {rate:12.0f} env-steps/s wall, {cpu:6.2f} us CPU per "
+              f"env-step (all threads), terminations per env-step {term:.4f}")
 
 
 if __name__ == "__main__":

@@ -154,3 +154,20 @@ def test_render_rgb_array():
     assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
     assert img.std() > 0  # something was drawn
     env.close()
+
+
+def test_render_human_returns_none_and_draws(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")  # no display in tests; "human" drives the same figure
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(plt, "pause", lambda *_: None)
+    env = gym.make("TunnelFlight-v0", task="proximity", render_mode="human")
+    env.reset(seed=0)
+    _, _, _, _, _ = env.step(np.zeros(4, np.float32))
+    assert env.render() is None
+    renderer = env.unwrapped._renderer
+    assert renderer is not None and len(renderer.ax_side.lines) > 4  # tunnel, vehicle, trail
+    env.close()
+    assert env.unwrapped._renderer is None

@@ -9,6 +9,7 @@ from gymnasium.vector import AutoresetMode
 
 import tunnel_env  # noqa: F401
 from tunnel_env.layout import ObsLayout
+from tunnel_env.vector_env import PARALLEL_MIN_ENVS
 
 LAYOUT = ObsLayout(20)
 
@@ -42,9 +43,11 @@ def test_api_and_spaces():
     assert envs.unwrapped.spec.max_episode_steps == 1000
 
 
-@pytest.mark.parametrize("task", ["bounding", "hover", "proximity"])
-def test_sub_env_i_equals_single_env_seeded_seed_plus_i_bit_for_bit(task):
-    n, steps = 6, 400
+@pytest.mark.parametrize("task, n", [("bounding", 6), ("hover", 6), ("proximity", 6),
+                                     ("bounding", PARALLEL_MIN_ENVS)])
+def test_sub_env_i_equals_single_env_seeded_seed_plus_i_bit_for_bit(task, n):
+    # n = PARALLEL_MIN_ENVS exercises the parallel (prange) kernel, n = 6 the serial one.
+    steps = 400 if n < PARALLEL_MIN_ENVS else 120
     kw = dict(task=task, randomize=True, max_episode_steps=150)
     envs = make_vec(n, **kw)
     obs, _ = envs.reset(seed=21)
@@ -71,7 +74,7 @@ def test_sub_env_i_equals_single_env_seeded_seed_plus_i_bit_for_bit(task):
             ends += t1 or t2
         assert np.array_equal(obs, sobs)
         assert np.array_equal(rew, srew)
-    assert ends >= n  # episodes ended and were reset along the way
+    assert ends >= min(n, 6)  # episodes ended and were reset along the way
 
 
 def test_autoreset_next_step_and_truncation():

@@ -75,23 +75,32 @@ def _check(rotor_radius_m: float, cap: float) -> None:
 
 @njit(cache=True)
 def ground_ratio_nb(z_m: float, rotor_radius_m: float, cap: float) -> float:
-    """Numba twin of :func:`ground_effect_ratio` for one rotor (scalar)."""
+    """Numba twin of :func:`ground_effect_ratio` for one rotor (scalar).
+
+    Same formula rearranged to one division: 1 / (1 - R^2 / (16 z^2)) = 16 z^2 / (16 z^2 - R^2).
+    """
     if z_m <= 0.0:
         return cap
-    x = (rotor_radius_m / (4.0 * z_m)) ** 2
-    if x >= 1.0 - 1.0 / cap:
+    q = 16.0 * z_m * z_m
+    r2 = rotor_radius_m * rotor_radius_m
+    if r2 >= (1.0 - 1.0 / cap) * q:
         return cap
-    return min(1.0 / (1.0 - x), cap)
+    return min(q / (q - r2), cap)
 
 
 @njit(cache=True)
 def ceiling_ratio_nb(z_m: float, rotor_radius_m: float, a1: float, a2_cm: float, cap: float) -> float:
-    """Numba twin of :func:`ceiling_effect_ratio` for one rotor (scalar)."""
+    """Numba twin of :func:`ceiling_effect_ratio` for one rotor (scalar).
+
+    Same formula rearranged to one division: a1 d^2 / (a1 d^2 - R^2), d = a2 + z (cm).
+    """
     z_cm = z_m * CM_PER_M
     d = z_cm + a2_cm
     if z_cm <= 0.0 or d <= 0.0:
         return cap
-    x = (rotor_radius_m * CM_PER_M / d) ** 2 / a1
-    if x >= 1.0 - 1.0 / cap:
+    q = a1 * d * d
+    r_cm = rotor_radius_m * CM_PER_M
+    r2 = r_cm * r_cm
+    if r2 >= (1.0 - 1.0 / cap) * q:
         return cap
-    return min(1.0 / (1.0 - x), cap)
+    return min(q / (q - r2), cap)

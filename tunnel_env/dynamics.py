@@ -652,6 +652,17 @@ def step_batch_parallel(states, P_, refps, actions, keys, obs, infos, active):
 
 
 @njit(cache=True)
+def step_batch_masked(states, P_, refps, actions, keys, obs, infos, active):
+    """Serial twin of :func:`step_batch_parallel` (same per-row code) for small batches,
+    where waking worker threads costs more than the work."""
+    for i in range(states.shape[0]):
+        if active[i]:
+            _step_one(states[i], P_, refps[i], actions[i], keys[i], obs[i], infos[i])
+        else:
+            _observe_reset_one(states[i], P_, refps[i], obs[i], infos[i])
+
+
+@njit(cache=True)
 def observe_batch(states, P_, refps, obs, infos):
     """Observation and info numbers without stepping (after reset)."""
     for i in range(states.shape[0]):

@@ -28,6 +28,10 @@ from tunnel_env.layout import ObsLayout
 from tunnel_env.scenarios import REF_SIZE
 
 _SURFACE_NAMES = np.array((None, *SURFACES), dtype=object)  # index surface + 1
+# Below this many envs the serial kernel is used: thread wake-up and barrier costs
+# (hundreds of microseconds when the cores are shared) exceed the work (measured with
+# bench/env_step.py: 1 env took ~875 us CPU per step on the parallel kernel).
+PARALLEL_MIN_ENVS = 256
 _TERM_NAMES = np.array(dyn.TERMINATIONS, dtype=object)
 
 
@@ -120,8 +124,10 @@ class TunnelFlightVectorEnv(VectorEnv):
             self._reset_row(int(i))
         self._active[:] = 1
         self._active[resets] = 0
-        dyn.step_batch_parallel(self._states, self._params, self._refps, self._actions,
-                                self._keys, self._obs, self._infos, self._active)
+        kernel = (dyn.step_batch_parallel if self.num_envs >= PARALLEL_MIN_ENVS
+                  else dyn.step_batch_masked)
+        kernel(self._states, self._params, self._refps, self._actions, self._keys,
+               self._obs, self._infos, self._active)
         buf = self._infos.copy()
         active = self._active.astype(bool)
         terminated = (buf[:, dyn.I_TERM] != 0.0) & active
