@@ -38,7 +38,7 @@ class MPCParams:
     :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
     :param sqp_damping: step length in (0, 1] of SQP iterations after the first.
     :param slsqp_maxiter: SLSQP iteration limit.
-    :param slsqp_ftol: SLSQP tolerance on the objective.
+    :param slsqp_ftol: SLSQP tolerance on the objective (SciPy default 1e-6).
     :param row_tol: a safety row counts as violated below -row_tol (fallback checks, slack reports).
     :param barrier: barrier and CBF-condition parameters (shared with the shield).
     """
@@ -58,7 +58,7 @@ class MPCParams:
     sqp_iters: int = 1
     sqp_damping: float = 0.5
     slsqp_maxiter: int = 200
-    slsqp_ftol: float = 1e-9
+    slsqp_ftol: float = 1e-6
     row_tol: float = 1e-4
     barrier: BarrierParams = field(default_factory=BarrierParams.default)
 

@@ -117,7 +117,7 @@ def test_cbf_rows_evaluate_the_barriers_of_the_predicted_trajectory():
 
 def _qp_vs_slsqp(controller, cfg, x0, obs):
     qp = make_policy(controller, cfg, sqp_iters=100, record=False)
-    sl = make_policy(controller, cfg, solver="slsqp", record=False)
+    sl = make_policy(controller, cfg, solver="slsqp", record=False, slsqp_ftol=1e-9)
     U0 = np.zeros(qp.problem.nu)
     Uq, dq = qp.solve(obs, U0)
     Us, ds = sl.solve(obs, U0)
