@@ -30,6 +30,14 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, disable=not enabled, desc=desc, unit="job", leave=False)
 
 
+def _cores() -> int:
+    """Cores this process may use (the affinity mask in a container, else cpu_count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _worker_init() -> None:
     # One BLAS thread per worker: the pool already uses every core we were given.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -50,9 +58,9 @@ def run_local(jobs: Sequence, workers: int | None = None, progress: bool = False
               fn: Callable = run_job) -> list:
     """Run the jobs in local worker processes (spawn), results in job order.
 
-    :param workers: processes, >= 1; None = ``os.cpu_count()``.
+    :param workers: processes, >= 1; None = the cores this process may use.
     """
-    n = workers or os.cpu_count() or 1
+    n = workers or _cores()
     if n < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if n == 1 or len(jobs) <= 1:
