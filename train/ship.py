@@ -1,0 +1,72 @@
+"""Copy a finished run into ``train/policies/<name>/`` (small files only) and evaluate it.
+
+    python -m train.ship /tmp/runs/bounding_none train/policies/bounding_none
+    python -m train.ship /tmp/runs/bounding_none train/policies/bounding_shield_deploy --shield deploy
+
+Copied: model.zip, vecnormalize.pkl, meta.json (checksums), config.json, summary.json,
+evaluations.json, rollouts.json, learning_curve.png. ``--shield deploy`` ships a policy
+trained without the shield as the "shield at deployment" variant: the same model files,
+``config.json`` with ``shield = "deploy"``. Then the shipped policy is evaluated on the
+benchmark task (``randomize=False``) with and without the shield, ``--episodes``
+episodes from ``--seed``, and the numbers are written to ``evaluation.json`` there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from train import run_dir as rd
+from train.config import TrainConfig
+from train.evaluate import run_episodes, summarise
+from train.policy import load_policy
+
+FILES = (rd.MODEL, rd.VECNORM, rd.META, rd.CONFIG, rd.SUMMARY, rd.EVALUATIONS, rd.ROLLOUTS, rd.CURVE)
+
+
+def ship(src: Path, dst: Path, shield: str | None, episodes: int, seed: int) -> dict:
+    rd.verified_files(src)  # refuse to ship a corrupt or unfinished run
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in FILES:
+        if (src / name).is_file():
+            shutil.copyfile(src / name, dst / name)
+    if shield is not None:
+        cfg = TrainConfig.from_dict(rd.read_json(src / rd.CONFIG, "run config"))
+        if cfg.shield != "none" and shield == "deploy":
+            raise ValueError(f"--shield deploy needs a run trained without the shield, got {cfg.shield!r}")
+        rd.atomic_write_text(dst / rd.CONFIG, cfg.replace(shield=shield).to_json() + "\n")
+    policy = load_policy(dst)
+    result = {"seed": seed, "episodes": episodes, "source_run": str(src)}
+    for shielded in (False, True):
+        env = policy.make_env(shield=shielded)
+        result["with_shield" if shielded else "without_shield"] = summarise(
+            run_episodes(policy, env, episodes, seed))
+        env.close()
+    rd.atomic_write_json(dst / "evaluation.json", result)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m train.ship", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("src", type=Path, help="finished run directory")
+    p.add_argument("dst", type=Path, help="destination, e.g. train/policies/bounding_none")
+    p.add_argument("--shield", choices=("none", "train", "deploy"), default=None,
+                   help="rewrite the shipped config's shield mode (deploy: trained without, shielded at evaluation)")
+    p.add_argument("--episodes", type=int, default=5, help="evaluation episodes (default 5)")
+    p.add_argument("--seed", type=int, default=20_000, help="seed of the first evaluation episode")
+    args = p.parse_args(argv)
+    try:
+        result = ship(args.src, args.dst, args.shield, args.episodes, args.seed)
+    except (ValueError, rd.CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
