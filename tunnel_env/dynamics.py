@@ -160,7 +160,7 @@ def initial_state(config, start_pos_m) -> np.ndarray:
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp"})
 def _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
            inv_m, g, jx, jy, jz, cx, cy, cz):
     """Rigid-body derivative (v', q', w') with body thrust fzb, body torque, world force.
@@ -181,7 +181,7 @@ def _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fw
     return ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp"})
 def _rk4(s, fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz, dt):
     """One classical RK4 step of (p, v, q, w) in place, inputs held constant.
 
@@ -250,7 +250,7 @@ def _clip(x, lo, hi):
     return min(hi, max(lo, x))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract", "arcp"})
 def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     """One physics substep in place; accumulates effect forces; returns min clearance
     and the index of the closest surface."""
