@@ -115,6 +115,13 @@ def test_invalid_keywords_fail_at_construction_naming_the_field(kwargs, field):
         gym.make("TunnelFlight-v0", **kwargs)
 
 
+def test_reset_options_are_rejected_not_ignored():
+    env = gym.make("TunnelFlight-v0")
+    with pytest.raises(ValueError, match="options"):
+        env.reset(seed=0, options={"start": 1})
+    env.reset(seed=0, options={})  # empty is fine
+
+
 def test_unknown_keyword_names_allowed_ones():
     with pytest.raises(TypeError, match="mass_kg"):
         gym.make("TunnelFlight-v0", mas_kg=1.0)

@@ -121,6 +121,8 @@ class TunnelFlightEnv(gym.Env):
     # ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options:  # nothing is configured per reset: say so rather than ignore it
+            raise ValueError(f"reset options are not supported (configure by keyword), got {options!r}")
         key, state, refp = draw_episode(self.config, self.np_random)
         self._keys[0] = key
         self._state[0] = state

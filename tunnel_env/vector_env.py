@@ -87,6 +87,8 @@ class TunnelFlightVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         """Reset every sub-env; an int seed gives sub-env i the seed ``seed + i``."""
+        if options:  # nothing is configured per reset: say so rather than ignore it
+            raise ValueError(f"reset options are not supported (configure by keyword), got {options!r}")
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, (int, np.integer)):
