@@ -29,6 +29,7 @@ ROWS: tuple[tuple[str, str, str, str, tuple[str, str] | None], ...] = (
     ("case1", "steps flown (of episode)", "steps", "num", None),
     ("case1", "cost rate", "cost_rate", "num", None),
     ("case1", "solve time median (ms)", "solve_time_median_ms", "num", None),
+    ("case1", "shield intervention rate", "intervention_rate", "num", None),
     ("case2", "ground (m)", "min_safe_distance_ground_m", "num", ("hover", "min_safe_distance_ground_m")),
     ("case2", "ceiling (m)", "min_safe_distance_ceiling_m", "num", ("hover", "min_safe_distance_ceiling_m")),
     ("case2", "sidewall (m)", "min_safe_distance_sidewall_m", "num", ("hover", "min_safe_distance_sidewall_m")),
@@ -40,10 +41,11 @@ ROWS: tuple[tuple[str, str, str, str, tuple[str, str] | None], ...] = (
     ("case3", "min clearance (m)", "min_clearance_m", "num", None),
     ("case3", "cost rate", "cost_rate", "num", None),
     ("case3", "solve time median (ms)", "solve_time_median_ms", "num", None),
+    ("case3", "shield intervention rate", "intervention_rate", "num", None),
 )
+DIGITS = {"steps": 0, "solve_time_median_ms": 2}  # else the table's default
 CASE_TITLE = {"case1": "Case I", "case2": "Case II", "case3": "Case III"}
 PAPER_TITLE = {"naive_mpc": "Naive MPC", "mpc_hc": "MPC-HC", "mpc_cbf": "MPC-CBF"}
-SHIELD_ROW = ("intervention rate", "intervention_rate")
 
 
 def summaries(results: Sequence[dict]) -> list[dict]:
@@ -62,10 +64,7 @@ def _values(rows: Sequence[dict], case: str, controller: str, field: str) -> lis
 def aggregate(rows: Sequence[dict], controllers: Sequence[str]) -> dict:
     """{(case, field): {controller: {"mean", "ci95", "n", ...}}} over seeds."""
     out: dict = {}
-    fields = [(c, f, k) for c, _, f, k, _ in ROWS] + [
-        (c, SHIELD_ROW[1], "num") for c in ("case1", "case3")
-    ]
-    for case, field, kind in fields:
+    for case, _, field, kind, _ in ROWS:
         for ctrl in controllers:
             vals = _values(rows, case, ctrl, field)
             if not vals:
@@ -111,8 +110,7 @@ def markdown_table(agg: dict, controllers: Sequence[str], digits: int = 3) -> st
     """Table III beside the paper's: our mean ± 95 % CI per controller, then the paper."""
     head = ["task", "metric", *controllers, *(f"paper {PAPER_TITLE[c]}" for c in PAPER_CONTROLLERS)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    extra = [(c, SHIELD_ROW[0], SHIELD_ROW[1], "num", None) for c in ("case1", "case3")]
-    for case, label, field, kind, paper_key in list(ROWS) + extra:
+    for case, label, field, kind, paper_key in ROWS:
         cells = agg.get((case, field))
         if not cells:
             continue
@@ -128,7 +126,7 @@ def markdown_table(agg: dict, controllers: Sequence[str], digits: int = 3) -> st
             elif kind == "yes":
                 ours.append(_fmt_yes(cell, field))
             else:
-                ours.append(_fmt_num(cell, digits))
+                ours.append(_fmt_num(cell, DIGITS.get(field, digits)))
         paper = [_fmt_paper(TABLE_III[paper_key][c]) if paper_key else "" for c in PAPER_CONTROLLERS]
         lines.append("| " + " | ".join([CASE_TITLE[case], label, *ours, *paper]) + " |")
     return "\n".join(lines)
