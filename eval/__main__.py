@@ -66,8 +66,14 @@ def _grid(text: str) -> tuple[float, ...]:
 
 
 def _shipped_learned() -> list[str]:
-    """``ppo`` and ``ppo_shield`` when train/policies/ ships runs for them."""
-    return [name for name in ("ppo", "ppo_shield") if learned_tasks(ControllerSpec(name))]
+    """The shipped learned policies: ``ppo`` (and ``ppo+shield``, the shield at deployment
+    only) and ``ppo_shield`` (trained behind the shield) when train/policies/ has them."""
+    out = []
+    if learned_tasks(ControllerSpec("ppo")):
+        out += ["ppo", "ppo+shield"]
+    if learned_tasks(ControllerSpec("ppo_shield")):
+        out.append("ppo_shield")
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
