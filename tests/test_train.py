@@ -221,3 +221,46 @@ def test_missing_checkpoint_and_missing_run_are_clear_errors(small_run, tmp_path
     (run / "model.zip").unlink()
     with pytest.raises(CheckpointError, match="checkpoint file missing: .*model.zip"):
         load_policy(run)
+
+
+# ---- TunnelFlight with the shield in the loop, and rl-zoo3 as a client ---------------------
+def test_tunnelflight_shielded_run_saves_loads_and_evaluates(tmp_path):
+    run = tmp_path / "tf"
+    args = ["--task", "proximity", "--shield", "train", "--shield-penalty", "0.1", "--n-envs", "2",
+            "--n-steps", "256", "--batch-size", "256", "--n-epochs", "1", "--total-timesteps", "1024",
+            "--eval-freq", "1024", "--checkpoint-freq", "512", "--n-eval-episodes", "1",
+            "--progress-bar", "false", "--env-kwargs", '{"wind_std_mps2": 50.0}', "--run-dir", str(run)]
+    assert main(args) == 0
+    policy = load_policy(run)
+    assert policy.shield_at_eval and policy.config.env_kwargs == {"wind_std_mps2": 50.0}
+    env = policy.make_env()
+    from tunnel_env.shield import CBFShield
+
+    assert isinstance(env, CBFShield) and env.unwrapped.config.randomize is False
+    episodes = run_episodes(policy, env, 1, seed=5)
+    env.close()
+    assert episodes[0]["length"] >= 1 and np.isfinite(episodes[0]["cost"])
+    assert json.loads((run / "summary.json").read_text())["shield_at_eval"] is True
+    # The unshielded evaluation env of the same run is a plain TunnelFlight env.
+    plain = policy.make_env(shield=False)
+    assert not isinstance(plain, CBFShield)
+    plain.close()
+
+
+def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
+    pytest.importorskip("rl_zoo3")
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    conf = Path(__file__).resolve().parents[1] / "train" / "hyperparams" / "ppo_shield.yml"
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "TunnelFlight-v0",
+           "--gym-packages", "tunnel_env", "--conf-file", str(conf), "-n", "256", "-f", str(tmp_path),
+           "--eval-freq", "-1", "--seed", "0", "--env-kwargs", "task:'proximity'",
+           "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.returncode == 0, out.stderr[-2000:]
+    saved = list(tmp_path.rglob("TunnelFlight-v0.zip"))
+    assert len(saved) == 1
+    assert list(tmp_path.rglob("vecnormalize.pkl"))  # normalize: true in the yml
