@@ -110,3 +110,11 @@ def test_seed_list_and_invalid_construction():
         make_vec(0)
     with pytest.raises(ValueError, match="mass_kg"):
         make_vec(2, mass_kg=0.0)
+
+
+def test_vector_render_gives_one_frame_per_env():
+    envs = make_vec(2, render_mode="rgb_array")
+    envs.reset(seed=0)
+    frames = envs.render()
+    assert len(frames) == 2 and all(f.dtype == np.uint8 and f.ndim == 3 for f in frames)
+    envs.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from matplotlib.patches import Circle
 
 from tunnel_env import dynamics as dyn
 from tunnel_env.geometry import ARM_SIGN_X, ARM_SIGN_Y, rotation_from_quat
@@ -26,17 +27,17 @@ class TunnelRenderer:
     """
 
     def __init__(self, config, human: bool = False) -> None:
-        import matplotlib
-
-        if not human:
-            matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
+        # "rgb_array" never touches pyplot (no global backend change, no window): a bare
+        # Figure on an Agg canvas. "human" uses pyplot's interactive window.
         from matplotlib.figure import Figure
 
         self.config = config
         self.human = human
-        self._plt = plt
+        self._plt = None
         if human:
+            import matplotlib.pyplot as plt
+
+            self._plt = plt
             plt.ion()
             self.fig = plt.figure(figsize=(10, 4), dpi=80)
         else:
@@ -91,8 +92,8 @@ class TunnelRenderer:
                 ax.plot(trail[:, i], trail[:, j], "-", color="tab:blue", lw=1, label="trail")
             if task == 0:
                 cc = sphere_center(refp, t)
-                circ = self._plt.Circle((cc[i], cc[j]), c.sphere_radius_m, fill=False,
-                                        color="tab:orange", label="safe sphere")
+                circ = Circle((cc[i], cc[j]), c.sphere_radius_m, fill=False,
+                              color="tab:orange", label="safe sphere")
                 ax.add_patch(circ)
             for hub, rim in zip(hubs, rims, strict=True):
                 ax.plot([p[i], hub[i]], [p[j], hub[j]], "-", color="k", lw=1.5)
