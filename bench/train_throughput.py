@@ -58,31 +58,31 @@ def record_obs(task: str, n_steps: int, seed: int, wind_std: float):
     env = CBFShield(gym.make("TunnelFlight-v0", task=task, wind_std_mps2=wind_std))
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    O, A = [], []
-    while len(O) < n_steps:
+    obs_list, act_list = [], []
+    while len(obs_list) < n_steps:
         a = env.action_space.sample()
-        O.append(obs)
-        A.append(a)
+        obs_list.append(obs)
+        act_list.append(a)
         obs, _, term, trunc, _ = env.step(a)
         if term or trunc:
             obs, _ = env.reset()
-    return env.core, np.array(O), np.array(A)
+    return env.core, np.array(obs_list), np.array(act_list)
 
 
 def shield_cost(task: str, n_steps: int, seed: int, wind_std: float, batch: int) -> dict:
-    core, O, A = record_obs(task, n_steps, seed, wind_std)
+    core, obs_arr, act_arr = record_obs(task, n_steps, seed, wind_std)
     per, hit = [], []
-    for o, a in zip(O, A, strict=True):
+    for o, a in zip(obs_arr, act_arr, strict=True):
         t0 = time.perf_counter()
         _, h, *_ = core.filter(o[None], a[None])
         per.append(time.perf_counter() - t0)
         hit.append(bool(h[0]))
     per, hit = np.array(per) * 1e6, np.array(hit)
     # Batched: the vector wrapper's call, ``batch`` sub-envs at once.
-    nb = len(O) // batch
+    nb = len(obs_arr) // batch
     t0 = time.perf_counter()
     for i in range(nb):
-        core.filter(O[i * batch:(i + 1) * batch], A[i * batch:(i + 1) * batch])
+        core.filter(obs_arr[i * batch:(i + 1) * batch], act_arr[i * batch:(i + 1) * batch])
     batched = (time.perf_counter() - t0) / (nb * batch) * 1e6
     return {
         "task": task,

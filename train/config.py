@@ -22,7 +22,7 @@ class TrainConfig:
     """PPO (stable-baselines3) on TunnelFlight, with or without the CBF shield."""
 
     task: str = "bounding"
-    """TunnelFlight task: bounding (Case I) | hover (Case II) | proximity (Case III)"""
+    """TunnelFlight task: bounding (Case I), hover (Case II) or proximity (Case III)"""
     shield: str = "none"
     """none: no shield; train: shield while learning and at evaluation; deploy: only at evaluation"""
     shield_penalty: float = 0.0

@@ -145,11 +145,9 @@ def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s:
 
 
 class ShieldQP:
-    """The projection QP for one env, PIQP dense solver, set up per call.
-
-    Setting the solver up anew each call measured faster than ``update`` for this
-    size (about 25 us against 54 us per solve, PIQP 0.7; bench/shield_step.py).
-    Matrices are preallocated per row count and filled in place.
+    """The projection QP for one env: PIQP's dense solver, one per row count, set up on
+    first use and updated in place afterwards (measured 16 us against 20 us for a fresh
+    setup per solve, PIQP 0.7, bench/shield_step.py). Matrices are preallocated.
 
     :param accel_limits: (3,) scale from action to m/s^2 for x, y, z.
     """
@@ -157,6 +155,7 @@ class ShieldQP:
     def __init__(self, accel_limits) -> None:
         self.scale = np.asarray(accel_limits, dtype=float)[:3]
         self._cache: dict[int, tuple] = {}
+        self._solvers: dict[int, piqp.DenseSolver] = {}
 
     def _buffers(self, m: int):
         if m not in self._cache:
@@ -196,10 +195,17 @@ class ShieldQP:
         else:
             target = a0_xyz
         c[:3] = -2.0 * target
-        solver = piqp.DenseSolver()
-        solver.settings.verbose = False
-        solver.setup(P, c, None, None, G, hl, hu, lb, ub)
+        solver = self._solvers.get(m)
+        if solver is None:
+            solver = piqp.DenseSolver()
+            solver.settings.verbose = False
+            solver.setup(P, c, None, None, G, hl, hu, lb, ub)
+            self._solvers[m] = solver
+        else:
+            solver.update(c=c, G=G, h_l=hl)
         ok = solver.solve() == piqp.PIQP_SOLVED
+        if not ok:
+            self._solvers.pop(m)  # start the next solve from a fresh setup
         if ok:
             # Interior-point iterates sit a hair inside the box: clip onto it exactly.
             a = np.clip(solver.result.x[:3], -1.0, 1.0)

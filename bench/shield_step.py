@@ -1,0 +1,119 @@
+"""Safety counts of the CBF shield, and its per-step cost split by solver use.
+
+    python bench/shield_step.py                  # counts table (markdown) + timings
+    python bench/shield_step.py --seeds 24 --steps 300
+
+Counts: for Case I (bounding: leaving the sphere) and Case III (proximity: collision),
+three policies (uniform random; a constant full push: a random direction in Case I,
+one of eight walls/ground/ceiling/corner directions in Case III; a push that turns
+every 2 s), wind at its bound (wind_std_mps2 = 50 saturates at wind_max_mps2), with
+and without the shield; the same seeds for both. Timing: PIQP set up per call (what
+the shield does) against one solver updated in place, on the QPs the shield met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import tunnel_env  # noqa: F401
+from tunnel_env.shield import CBFShield
+
+PUSHES = [(0, 0, -1), (0, 0, 1), (0, -1, 0), (0, 1, 0), (0, -1, -1), (0, 1, 1), (0, 1, -1), (0, -1, 1)]
+
+
+def run(task: str, policy: str, shielded: bool, seeds: range, steps: int) -> dict:
+    bad, worst, interventions, infeasible, n = 0, -np.inf, 0, 0, 0
+    for seed in seeds:
+        env = gym.make("TunnelFlight-v0", task=task, wind_std_mps2=50.0)
+        if shielded:
+            env = CBFShield(env)
+        env.action_space.seed(seed)
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed + 99)
+        if task == "proximity":
+            d = np.array(PUSHES[seed % len(PUSHES)], float)
+        else:
+            d = rng.normal(size=3)
+            d /= np.abs(d).max()
+        violated = False
+        for k in range(steps):
+            if policy == "random":
+                a = env.action_space.sample()
+            else:
+                if policy == "turning" and k % 20 == 0:
+                    d = rng.normal(size=3)
+                    d /= np.abs(d).max()
+                a = np.r_[d, 0.0].astype(np.float32)
+            _, _, term, trunc, info = env.step(a)
+            n += 1
+            interventions += int(info.get("shield_intervened", False))
+            infeasible += int(not info.get("shield_feasible", True))
+            if task == "bounding":
+                worst = max(worst, info["sphere_excursion_m"])
+                violated |= info["sphere_excursion_m"] > 0 or info["collision"]
+            else:
+                worst = max(worst, -info["min_clearance_m"])
+                violated |= info["collision"]
+            if term or trunc:
+                break
+        bad += violated
+    return {"bad": bad, "episodes": len(seeds), "worst": worst, "steps": n,
+            "interventions": interventions, "infeasible": infeasible}
+
+
+def solver_timing(n: int = 2000) -> tuple[float, float]:
+    """Median us per solve: fresh PIQP setup per call vs update of one solver."""
+    import piqp
+
+    rng = np.random.default_rng(0)
+    P = np.asfortranarray(np.diag([2, 2, 2, 2e-3]))
+    lb, ub = np.array([-1, -1, -1, 0.0]), np.array([1, 1, 1, np.inf])
+    fresh, upd = [], []
+    s = piqp.DenseSolver()
+    s.settings.verbose = False
+    G0 = np.asfortranarray(np.c_[rng.normal(size=(1, 3)), [[1.0]]])
+    s.setup(P, np.r_[rng.uniform(-2, 2, 3), 1e3], None, None, G0, np.array([0.5]), np.array([np.inf]), lb, ub)
+    for _ in range(n):
+        G = np.asfortranarray(np.c_[rng.normal(size=(1, 3)), [[1.0]]])
+        c = np.r_[rng.uniform(-2, 2, 3), 1e3]
+        h = np.array([rng.uniform(-1, 1)])
+        t0 = time.perf_counter()
+        f = piqp.DenseSolver()
+        f.settings.verbose = False
+        f.setup(P, c, None, None, G, h, np.array([np.inf]), lb, ub)
+        f.solve()
+        fresh.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        s.update(c=c, G=G, h_l=h)
+        s.solve()
+        upd.append(time.perf_counter() - t0)
+    return float(np.median(fresh) * 1e6), float(np.median(upd) * 1e6)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=0, help="seeds per cell (0: 8 for Case I, 24 for Case III)")
+    p.add_argument("--steps", type=int, default=0, help="steps per episode (0: 150 Case I, 300 Case III)")
+    args = p.parse_args(argv)
+    print("| task | policy | unshielded: violating episodes | worst | shielded: violating episodes | worst "
+          "| interventions | infeasible steps |")
+    print("|---|---|---|---|---|---|---|---|")
+    for task, seeds, steps, what in (("bounding", 8, 150, "excursion m"), ("proximity", 24, 300, "-clearance m")):
+        seeds = range(args.seeds or seeds)
+        steps = args.steps or steps
+        for policy in ("random", "push", "turning"):
+            free = run(task, policy, False, seeds, steps)
+            sh = run(task, policy, True, seeds, steps)
+            print(f"| {task} | {policy} | {free['bad']}/{free['episodes']} | {free['worst']:.3f} ({what}) | "
+                  f"{sh['bad']}/{sh['episodes']} | {sh['worst']:.3f} | {sh['interventions']}/{sh['steps']} | "
+                  f"{sh['infeasible']}/{sh['steps']} |", flush=True)
+    fresh, upd = solver_timing()
+    print(f"PIQP median per solve: fresh setup {fresh:.1f} us, update in place {upd:.1f} us")
+
+
+if __name__ == "__main__":
+    main()
