@@ -126,3 +126,19 @@ def test_corner_gain_multiplies_the_increments():
     # force is positive but at most (gain - 1) x the ground increment of all four.
     assert 0.1 < out[2.0]["corner"][2] < out[2.0]["ground"][2]
     assert out[2.0]["corner"][1] > 0  # extra sidewall pull towards wall_right (+y)
+
+
+def test_ground_effect_lifts_a_low_hover_and_vanishes_higher_up():
+    def climb(clearance, on):
+        env = gym.make("TunnelFlight-v0", task="hover", surface="ground",
+                       hover_clearance_m=clearance, wind=False, ground_effect=on,
+                       sidewall_effect=False, corner_effect=False, ceiling_effect=False)
+        obs, _ = env.reset(seed=0)
+        z0 = obs[2]
+        for _ in range(3):
+            obs, *_ = env.step(np.zeros(4, np.float32))
+        return obs[2] - z0
+
+    assert climb(0.05, True) > 0.02  # pushed away from the ground (inner loop does not see it)
+    assert climb(0.05, False) == pytest.approx(0.0, abs=1e-9)
+    assert 0 < climb(0.8, True) < 0.01 * climb(0.05, True)
