@@ -51,6 +51,7 @@ class MPCProblem:
     def __init__(self, config: TunnelFlightConfig, params: MPCParams, controller: str):
         self.config, self.params, self.controller = config, params, controller
         self.layout = ObsLayout(config.lookahead_steps)
+        self._sl = self.layout.slices  # built once: the property rebuilds its dict per call
         N, dt = params.horizon_steps, config.control_dt_s
         self.N, self.dt, self.nu = N, dt, N_AXES * N
         self.Gp, self.Gv = condensed_matrices(N, dt)
@@ -105,15 +106,16 @@ class MPCProblem:
     # ---- per step ----------------------------------------------------------------------
     def set_state(self, obs: np.ndarray, U_lin: np.ndarray | None = None) -> None:
         """Load an observation (1-D, float) and fix the robust margins at U_lin."""
-        L, N = self.layout, self.N
-        v0 = obs[L["vel_mps"]].astype(float)
+        L, N = self._sl, self.N
+        obs = np.asarray(obs, dtype=float)
+        v0 = obs[L["vel_mps"]]
         self.p0_vel = v0
-        self.yaw = np.array([obs[L["euler_rad"]][2], obs[L["omega_radps"]][2]], dtype=float)
-        self.ref = L.ref_rel(obs)[: N + 1].astype(float)
-        self.center_vel = obs[L["sphere_vel_mps"]].astype(float)
-        self.center_rel = obs[L["sphere_center_rel_m"]].astype(float) + self.t[:, None] * self.center_vel
-        self.clearance = obs[L["clearance_m"]].astype(float)
-        self.u_prev = obs[L["last_action"]].astype(float) * self.limits
+        self.yaw = np.array([obs[L["euler_rad"]][2], obs[L["omega_radps"]][2]])
+        self.ref = obs[L["ref_rel_m"]].reshape(-1, 3)[: N + 1]
+        self.center_vel = obs[L["sphere_vel_mps"]]
+        self.center_rel = obs[L["sphere_center_rel_m"]] + self.t[:, None] * self.center_vel
+        self.clearance = obs[L["clearance_m"]]
+        self.u_prev = obs[L["last_action"]] * self.limits
 
         G1, V1 = self.Gp[1:], self.Gv[1:]
         t1 = self.t[1:]
@@ -136,7 +138,7 @@ class MPCProblem:
             # robust first row only: it certifies the step that is applied; later rows
             # are predictions, re-solved (with their own first row) at every step
             P, V = self.predict(U_lin if U_lin is not None else np.zeros(self.nu))
-            _, dp, dv = self.barriers(P, V)
+            _, dp, dv = self.barriers(P[:2], V[:2])
             dt = self.dt
             self.margin[1] = self.disturbance * (
                 np.linalg.norm(dp[1], axis=-1) * 0.5 * dt * dt + np.linalg.norm(dv[1], axis=-1) * dt
@@ -164,10 +166,10 @@ class MPCProblem:
 
     # ---- barriers on predicted states ---------------------------------------------------
     def barriers(self, P: np.ndarray, V: np.ndarray):
-        """(h (N+1, m), dh_dp (N+1, m, 3), dh_dv (N+1, m, 3)) along a predicted trajectory."""
+        """(h (K, m), dh_dp (K, m, 3), dh_dv (K, m, 3)) along predicted steps 0..K-1 (K = len(P))."""
         eps = self.params.barrier.eps_m
         if self.kind == "sphere":
-            q = P - self.center_rel
+            q = P - self.center_rel[: P.shape[0]]  # steps 0..len(P)-1
             w = V - self.center_vel
             h, dq, dw = sphere_barrier(q, w, self.radius, self.accel_max, eps)
             return h[:, None], dq[:, None, :], dw[:, None, :]
@@ -220,5 +222,4 @@ class MPCProblem:
         """Barrier values at the current state (m,), empty for naive MPC."""
         if self.m == 0:
             return np.zeros(0)
-        P, V = self.predict(np.zeros(self.nu))  # step 0 of any prediction is the current state
-        return self.barriers(P, V)[0][0]
+        return self.barriers(np.zeros((1, 3)), self.p0_vel[None, :])[0][0]  # step 0 = now
