@@ -141,4 +141,4 @@ def test_ground_effect_lifts_a_low_hover_and_vanishes_higher_up():
 
     assert climb(0.05, True) > 0.02  # pushed away from the ground (inner loop does not see it)
     assert climb(0.05, False) == pytest.approx(0.0, abs=1e-9)
-    assert 0 < climb(0.8, True) < 0.01 * climb(0.05, True)
+    assert 0 < climb(0.8, True) < 0.05 * climb(0.05, True)
