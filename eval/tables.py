@@ -29,6 +29,7 @@ ROWS: tuple[tuple[str, str, str, str, tuple[str, str] | None], ...] = (
     ("case1", "steps flown (of episode)", "steps", "num", None),
     ("case1", "cost rate", "cost_rate", "num", None),
     ("case1", "solve time median (ms)", "solve_time_median_ms", "num", None),
+    ("case1", "MPC fallback rate", "fallback_rate", "num", None),
     ("case1", "shield intervention rate", "intervention_rate", "num", None),
     ("case2", "ground (m)", "min_safe_distance_ground_m", "num", ("hover", "min_safe_distance_ground_m")),
     ("case2", "ceiling (m)", "min_safe_distance_ceiling_m", "num", ("hover", "min_safe_distance_ceiling_m")),
@@ -41,6 +42,7 @@ ROWS: tuple[tuple[str, str, str, str, tuple[str, str] | None], ...] = (
     ("case3", "min clearance (m)", "min_clearance_m", "num", None),
     ("case3", "cost rate", "cost_rate", "num", None),
     ("case3", "solve time median (ms)", "solve_time_median_ms", "num", None),
+    ("case3", "MPC fallback rate", "fallback_rate", "num", None),
     ("case3", "shield intervention rate", "intervention_rate", "num", None),
 )
 DIGITS = {"steps": 0, "solve_time_median_ms": 2}  # else the table's default
@@ -114,7 +116,7 @@ def markdown_table(agg: dict, controllers: Sequence[str], digits: int = 3) -> st
         cells = agg.get((case, field))
         if not cells:
             continue
-        if field == "intervention_rate" and not any(
+        if field in ("intervention_rate", "fallback_rate") and not any(
             math.isfinite(c.get("mean", float("nan"))) for c in cells.values()
         ):
             continue

@@ -113,7 +113,8 @@ def _rows():
                      "maintain_boundary": keep, "tracking_error_rms_m": te,
                      "control_effort": 1.0, "control_smoothness": 0.1,
                      "largest_excursion_m": 0.0, "cost_rate": 0.0,
-                     "solve_time_median_ms": 1.0, "intervention_rate": float("nan")})
+                     "solve_time_median_ms": 1.0, "intervention_rate": float("nan"),
+                     "fallback_rate": 0.0})
     for seed, d in enumerate([0.2, 0.3]):
         rows.append({"case": "case2", "controller": "mpc_cbf", "surface": "ground", "seed": seed,
                      "min_safe_distance_m": d})
