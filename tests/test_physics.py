@@ -228,3 +228,22 @@ def test_ou_with_uniform_innovations_is_gaussian_with_the_configured_std():
     assert x.std() == pytest.approx(0.4, rel=0.1)
     kurt = ((x - x.mean()) ** 4).mean() / x.var() ** 2
     assert kurt == pytest.approx(3.0, abs=0.3)
+
+
+@pytest.mark.parametrize("task", ["bounding", "proximity", "hover"])
+def test_observation_lookahead_matches_the_reference_function(task):
+    from tunnel_env.scenarios import TASK_CODE, ref_position
+
+    env = _make(task=task, randomize=True)
+    env.reset(seed=4)
+    obs = np.zeros(env.obs_layout.size, np.float32)
+    info = np.zeros(dyn.INFO_SIZE)
+    for t in np.arange(0.0, 102.0, 0.37):  # crosses every Case III segment boundary
+        env._state[0, dyn.S_TIME] = t
+        dyn.observe_one(env._state[0], env._params, env._refp[0], obs, info)
+        p = env._state[0, :3]
+        ref = np.array([ref_position(env._refp[0], TASK_CODE[task], t + i * 0.1)
+                        for i in range(21)])
+        # float32 rounding of p_ref - p; the bounding rows use angle addition (~1e-15).
+        np.testing.assert_allclose(env.obs_layout.ref_rel(obs), ref - p, atol=2e-6)
+        np.testing.assert_allclose(info[dyn.I_REFPOS:dyn.I_REFPOS + 3], ref[0], atol=0)

@@ -42,9 +42,12 @@ from tunnel_env.noise import channel_counter, innovation, ou_coeffs
 from tunnel_env.scenarios import (
     R_AMP,
     R_BASE,
+    R_NSEG,
     R_PERIOD,
     R_PHASE,
+    R_SEG,
     R_SPEED,
+    SEG_SIZE,
     TASK_CODE,
     ref_position,
     sphere_center,
@@ -482,6 +485,32 @@ def _bounding_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs):
 
 
 @njit(cache=True)
+def _segment_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs):
+    """Case III look-ahead rows: same arithmetic as ``ref_position`` (bit-identical), but
+    the segment search resumes where the previous row's ended (times increase)."""
+    n = int(refp[R_NSEG])
+    last = R_SEG + SEG_SIZE * (n - 1)
+    k = 0
+    for i in range(look + 1):
+        ti = t + i * ctrl_dt
+        while k < n and ti >= refp[R_SEG + SEG_SIZE * k + 1]:
+            k += 1
+        if k < n:
+            o = R_SEG + SEG_SIZE * k
+            s = 0.0
+            if ti > refp[o]:
+                s = 0.5 - 0.5 * math.cos(math.pi * (ti - refp[o]) / (refp[o + 1] - refp[o]))
+            y = refp[o + 2] + s * (refp[o + 4] - refp[o + 2])
+            z = refp[o + 3] + s * (refp[o + 5] - refp[o + 3])
+        else:
+            y = refp[last + 4]
+            z = refp[last + 5]
+        obs[27 + 3 * i] = refp[R_BASE] + refp[R_SPEED] * ti - px
+        obs[28 + 3 * i] = y - py
+        obs[29 + 3 * i] = z - pz
+
+
+@njit(cache=True)
 def observe_one(s, P_, refp, obs, info):
     """Write observation and the state-derived info numbers of state row s."""
     task = int(P_[P_TASK])
@@ -534,6 +563,8 @@ def observe_one(s, P_, refp, obs, info):
     if task == 0:
         # Look-ahead of the sinusoids by angle addition: 6 trig calls instead of 3 per row.
         _bounding_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs)
+    elif task == 2:
+        _segment_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs)
     else:
         for i in range(look + 1):
             rx, ry, rz = ref_position(refp, task, t + i * ctrl_dt)
