@@ -31,6 +31,8 @@ class TunnelFlightConfig:
     start_x_m: float = 2.0  # assumption: start / reference origin along the tunnel axis
     proximity_speed_mps: float = 0.10  # Case III forward speed along +x (assumption)
     proximity_hold_s: float = 8.0  # Case III hold at each surface (assumption)
+    proximity_transition_s: float = 6.0  # Case III cosine-blended move between points (assumption)
+    proximity_first_hold_s: float = 4.0  # Case III hold at the centre before the first visit (assumption)
     proximity_wall_center_m: float = 0.15  # Case III centre-to-wall distance (< 0.26 m reach)
     proximity_floor_center_m: float = 0.03  # Case III centre-to-ground/ceiling (< 0.04 m reach)
 
@@ -119,6 +121,7 @@ class TunnelFlightConfig:
             "physics_dt_s", "control_dt_s", "sphere_radius_m", "reward_length_scale_m",
             "max_tilt_rad", "max_speed_mps", "wind_time_constant_s", "sidewall_time_constant_s",
             "hover_clearance_m", "thrust_ratio_cap", "proximity_hold_s", "yaw_moment_coeff_m",
+            "proximity_transition_s",
             "proximity_wall_center_m", "proximity_floor_center_m", "yaw_rate_limit_radps",
         ):
             _check_positive(name, getattr(self, name))
@@ -129,6 +132,7 @@ class TunnelFlightConfig:
             "sidewall_max_vertical_n", "sidewall_std_vertical_n", "sidewall_range_m",
             "corner_range_m", "wind_max_mps2", "wind_std_mps2", "sphere_speed_mps",
             "min_clearance_m", "start_x_m", "proximity_speed_mps", "att_integral_limit_rad_s",
+            "proximity_first_hold_s",
         ):
             _check_nonnegative(name, getattr(self, name))
         _check_vector("inertia_kgm2", self.inertia_kgm2, positive=True)

@@ -37,9 +37,6 @@ SEG_SIZE = 6
 MAX_SEGMENTS = 14
 REF_SIZE = R_SEG + SEG_SIZE * MAX_SEGMENTS
 
-# Case III timing (assumption): each transition lasts this long, cosine-blended.
-PROXIMITY_TRANSITION_S = 6.0
-PROXIMITY_FIRST_HOLD_S = 4.0
 
 
 def proximity_waypoints(config) -> list[tuple[str, float, float, float]]:
@@ -54,7 +51,7 @@ def proximity_waypoints(config) -> list[tuple[str, float, float, float]]:
         ("ceiling", w / 2, h - floor),
         ("corner", w - wall, floor),
     ]
-    plan = [(*centre, PROXIMITY_FIRST_HOLD_S)]
+    plan = [(*centre, config.proximity_first_hold_s)]
     for v in visits:
         plan.append((*v, hold))
         plan.append((*centre, 0.0))
@@ -66,11 +63,13 @@ def proximity_segments(config) -> np.ndarray:
     segs, t = [], 0.0
     plan = proximity_waypoints(config)
     _, y, z, hold = plan[0]
-    segs.append((t, t + hold, y, z, y, z))
-    t += hold
+    if hold > 0:
+        segs.append((t, t + hold, y, z, y, z))
+        t += hold
+    move = config.proximity_transition_s
     for _, y1, z1, hold1 in plan[1:]:
-        segs.append((t, t + PROXIMITY_TRANSITION_S, y, z, y1, z1))
-        t += PROXIMITY_TRANSITION_S
+        segs.append((t, t + move, y, z, y1, z1))
+        t += move
         y, z = y1, z1
         if hold1 > 0:
             segs.append((t, t + hold1, y, z, y, z))
