@@ -120,6 +120,12 @@ class TunnelFlightEnv(gym.Env):
 
     # ------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode (at rest, level, at the task's start point).
+
+        :param seed: seeds ``np_random`` (start, reference phase and the in-step noise key).
+        :param options: must be None or empty (everything is configured by keyword).
+        :return: (observation, info) with the keys of ``step``'s info.
+        """
         super().reset(seed=seed)
         if options:  # nothing is configured per reset: say so rather than ignore it
             raise ValueError(f"reset options are not supported (configure by keyword), got {options!r}")
@@ -135,6 +141,13 @@ class TunnelFlightEnv(gym.Env):
         return self._obs[0].copy(), self._make_info(self._info[0].copy())
 
     def step(self, action):
+        """Advance one control step (``n_substeps`` physics steps).
+
+        :param action: (4,) in [-1, 1] (clipped otherwise): world acceleration command
+            x, y, z and yaw acceleration, scaled by ``config.accel_limits``.
+        :return: (observation, reward in [0, 1], terminated, truncated=False, info).
+        :raises ValueError: wrong shape, or NaN/inf entries (named).
+        """
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after the episode ended)")
         a = np.asarray(action, dtype=np.float64)

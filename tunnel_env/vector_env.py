@@ -113,6 +113,12 @@ class TunnelFlightVectorEnv(VectorEnv):
         self._refps[i] = refp
 
     def step(self, actions):
+        """Advance every sub-env one control step (NEXT_STEP autoreset, see module doc).
+
+        :param actions: (num_envs, 4) in [-1, 1] (clipped otherwise).
+        :return: (obs (N, size), rewards (N,), terminated (N,), truncated (N,), infos).
+        :raises ValueError: wrong shape, or NaN/inf entries (named as (env, index)).
+        """
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
