@@ -246,7 +246,8 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
             figures.fig_position_time(res["tracks"]["case3"], "case3", base.control_dt_s,
                                       figdir / "case3_position.png")
         if searches:
-            figures.fig_case2_bars(res["aggregate"], res["controllers"], figdir / "case2_min_distance.png")
+            figures.fig_case2_bars(searches, res["controllers"], figdir / "case2_min_distance.png",
+                                   grid_top_m=max(cfg.hover_grid_m))
     return out
 
 

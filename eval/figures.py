@@ -103,36 +103,56 @@ def fig_position_time(tracks: Mapping[str, dict], case: str, dt_s: float, path: 
     return path
 
 
-def fig_case2_bars(agg: dict, controllers: Sequence[str], path: Path) -> Path:
-    """Minimum safe hover distance per surface: ours (mean, 95 % CI) beside the paper's."""
+def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
+                   grid_top_m: float | None = None) -> Path:
+    """Minimum safe hover distance per surface: ours beside the paper's.
+
+    Bars: mean over seeds; error bars: 95 % CI; dots: each seed's search. A search that
+    fails at the top of the grid has no distance: drawn as a cross above the grid top.
+
+    :param rows: the Case II search summaries (``case == "case2"``).
+    :param grid_top_m: the grid's largest clearance, m (where the crosses go).
+    """
+    from eval.metrics import mean_ci95
+
     plt = _plt()
     surfaces = ("ground", "ceiling", "sidewall")
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), sharey=True)
     for ax, surf in zip(axes, surfaces, strict=True):
-        key = ("case2", f"min_safe_distance_{surf}_m")
-        cells = agg.get(key, {})
-        labels, means, errs, colors = [], [], [], []
+        labels, means, errs, colors, seeds = [], [], [], [], []
         for ctrl in controllers:
-            if ctrl in cells:
-                labels.append(ctrl)
-                means.append(cells[ctrl]["mean"])
-                e = cells[ctrl]["ci95"]
-                errs.append(0.0 if not math.isfinite(e) else e)
-                colors.append("tab:blue")
+            vals = [r["min_safe_distance_m"] for r in rows
+                    if r["case"] == "case2" and r["controller"] == ctrl and r["surface"] == surf]
+            if not vals:
+                continue
+            mean, half = mean_ci95(vals)
+            labels.append(ctrl)
+            means.append(mean)
+            errs.append(half if math.isfinite(half) else 0.0)
+            colors.append("tab:blue")
+            seeds.append(np.asarray(vals, dtype=float))
         for c in PAPER_CONTROLLERS:
             labels.append(f"paper {c}")
             means.append(TABLE_III[("hover", f"min_safe_distance_{surf}_m")][c])
             errs.append(0.0)
             colors.append("tab:gray")
+            seeds.append(np.array([]))
         x = np.arange(len(labels))
-        ax.bar(x, np.nan_to_num(means), yerr=errs, color=colors, capsize=3)
+        ax.bar(x, np.nan_to_num(means), yerr=errs, color=colors, capsize=3, alpha=0.85)
+        for i, v in enumerate(seeds):
+            ok = np.isfinite(v)
+            ax.scatter(np.full(ok.sum(), x[i]), v[ok], color="k", s=8, zorder=3)
+            if (~ok).any() and grid_top_m is not None:
+                ax.scatter([x[i]], [grid_top_m * 1.05], marker="x", color="tab:red", s=30, zorder=3)
         ax.axhline(0.24, color="tab:red", ls=":", lw=1, label="2R = 0.24 m")
         ax.set_xticks(x)
         ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
         ax.set_title(surf, fontsize=9)
+        ax.set_ylim(bottom=0.0)
     axes[0].set_ylabel("minimum safe distance (m)")
     axes[0].legend(fontsize=7)
-    fig.suptitle("Case II: minimum safe hover distance (blue: ours, grey: paper)", fontsize=10)
+    fig.suptitle("Case II: minimum safe hover distance (blue: ours, mean, 95 % CI, dots = seeds; "
+                 "red x: top of grid fails; grey: paper)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
