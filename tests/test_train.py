@@ -264,3 +264,27 @@ def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
     saved = list(tmp_path.rglob("TunnelFlight-v0.zip"))
     assert len(saved) == 1
     assert list(tmp_path.rglob("vecnormalize.pkl"))  # normalize: true in the yml
+
+
+# ---- the shipped policies -----------------------------------------------------------------
+def _shipped():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "train" / "policies"
+    return sorted(p for p in root.iterdir() if (p / "config.json").is_file()) if root.is_dir() else []
+
+
+@pytest.mark.parametrize("folder", _shipped(), ids=lambda p: p.name)
+def test_shipped_policy_loads_and_matches_its_name(folder):
+    policy = load_policy(folder)  # checksums verified on load
+    task, _, mode = folder.name.partition("_")
+    mode = mode.removeprefix("shield_")
+    assert policy.config.task == task and policy.config.shield == mode
+    assert (folder / "learning_curve.png").stat().st_size > 1000
+    evaluation = json.loads((folder / "evaluation.json").read_text())
+    assert evaluation["with_shield"]["n_episodes"] >= 1
+    env = policy.make_env()
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    env.close()
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1.0 + 1e-6)
