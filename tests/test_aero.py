@@ -11,8 +11,10 @@ from hypothesis import strategies as st
 import tunnel_env  # noqa: F401
 from tunnel_env.aero import (
     ceiling_effect_ratio,
+    ceiling_increment_nb,
     ceiling_ratio_nb,
     ground_effect_ratio,
+    ground_increment_nb,
     ground_ratio_nb,
 )
 
@@ -73,6 +75,12 @@ def test_numba_twins_agree_with_the_public_functions(z, cap, radius):
                                                             rel=1e-12)
     assert ceiling_ratio_nb(z, radius, 6.924, 3.782, cap) == pytest.approx(
         ceiling_effect_ratio(z, radius, 6.924, 3.782, cap), rel=1e-12)
+    # The simulator's hot-path increments (ratio - 1, constants hoisted) are the same.
+    thr = 1.0 - 1.0 / cap
+    assert 1.0 + ground_increment_nb(z, radius**2, thr, cap) == pytest.approx(
+        ground_effect_ratio(z, radius, cap), rel=1e-12)
+    assert 1.0 + ceiling_increment_nb(z, (100 * radius) ** 2, 6.924, 3.782, thr, cap) == (
+        pytest.approx(ceiling_effect_ratio(z, radius, 6.924, 3.782, cap), rel=1e-12))
 
 
 def _hover_forces(surface: str, clearance: float, **kw):

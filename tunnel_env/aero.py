@@ -104,3 +104,30 @@ def ceiling_ratio_nb(z_m: float, rotor_radius_m: float, a1: float, a2_cm: float,
     if r2 >= (1.0 - 1.0 / cap) * q:
         return cap
     return min(q / (q - r2), cap)
+
+
+@njit(cache=True)
+def ground_increment_nb(z_m: float, r2_m2: float, threshold: float, cap: float) -> float:
+    """Hot-path form of :func:`ground_ratio_nb` minus 1, with constants hoisted:
+    ``r2_m2`` = R^2, ``threshold`` = 1 - 1/cap. Returns r_g - 1 = R^2 / (16 z^2 - R^2)."""
+    if z_m <= 0.0:
+        return cap - 1.0
+    q = 16.0 * z_m * z_m
+    if r2_m2 >= threshold * q:
+        return cap - 1.0
+    return min(r2_m2 / (q - r2_m2), cap - 1.0)
+
+
+@njit(cache=True)
+def ceiling_increment_nb(z_m: float, r2_cm2: float, a1: float, a2_cm: float, threshold: float,
+                         cap: float) -> float:
+    """Hot-path form of :func:`ceiling_ratio_nb` minus 1: r_c - 1 = R^2 / (a1 d^2 - R^2),
+    d = a2 + z in cm, ``r2_cm2`` = R^2 in cm^2, ``threshold`` = 1 - 1/cap."""
+    z_cm = z_m * CM_PER_M
+    d = z_cm + a2_cm
+    if z_cm <= 0.0 or d <= 0.0:
+        return cap - 1.0
+    q = a1 * d * d
+    if r2_cm2 >= threshold * q:
+        return cap - 1.0
+    return min(r2_cm2 / (q - r2_cm2), cap - 1.0)

@@ -30,7 +30,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from tunnel_env.aero import ceiling_ratio_nb, ground_ratio_nb
+from tunnel_env.aero import ceiling_increment_nb, ground_increment_nb
 from tunnel_env.geometry import (
     ARM_SIGN_X,
     ARM_SIGN_Y,
@@ -97,7 +97,7 @@ _P_NAMES = (
     "nsub", "ctrl_dt", "look", "sphere_r", "rew_scale", "min_clear", "max_tilt",
     "max_speed", "task", "bx", "by", "bz", "unsafe",
     # derived once here so the hot loop does no exp/sqrt of constants
-    "motor_alpha", "wind_a", "wind_b", "sw_al", "sw_bl", "sw_av", "sw_bv",
+    "motor_alpha", "wind_a", "wind_b", "sw_al", "sw_bl", "sw_av", "sw_bv", "cap_thr",
 )
 P = {name: i for i, name in enumerate(_P_NAMES)}
 (P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARMD, P_R, P_KM, P_TMAX, P_TAUM, P_TILT, P_ACCXY,
@@ -106,7 +106,7 @@ P = {name: i for i, name in enumerate(_P_NAMES)}
  P_SWSTDV, P_SWRANGE, P_SWTAU, P_COGAIN, P_CORANGE, P_WINDMAX, P_WINDSTD, P_WINDTAU,
  P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_MAXTILT, P_MAXSPEED,
  P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE, P_MALPHA, P_WINDA, P_WINDB, P_SWAL, P_SWBL, P_SWAV,
- P_SWBV) = range(len(_P_NAMES))
+ P_SWBV, P_CAPTHR) = range(len(_P_NAMES))
 PARAM_SIZE = len(_P_NAMES)
 
 
@@ -145,6 +145,7 @@ def pack_params(config) -> np.ndarray:
     dt = c.physics_dt_s
     tau = c.motor_time_constant_s
     v["motor_alpha"] = 1.0 if tau <= 0.0 else -math.expm1(-dt / tau)
+    v["cap_thr"] = 1.0 - 1.0 / c.thrust_ratio_cap
     v["wind_a"], v["wind_b"] = ou_coeffs(dt, c.wind_time_constant_s, c.wind_std_mps2)
     v["sw_al"], v["sw_bl"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_lateral_n)
     v["sw_av"], v["sw_bv"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_vertical_n)
@@ -334,6 +335,9 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
     rim_z = rad * math.sqrt(max(0.0, 1.0 - r22 * r22))
     rim_y = rad * math.sqrt(max(0.0, 1.0 - r12 * r12))
     cap, gain, crange = P_[P_CAP], P_[P_COGAIN], P_[P_CORANGE]
+    thr = P_[P_CAPTHR]
+    r2 = rad * rad
+    r2cm = r2 * 1e4  # R^2 in cm^2 for the ceiling fit
     ge_on, ce_on, co_on = P_[P_GE] > 0.0, P_[P_CE] > 0.0, P_[P_CO] > 0.0
     sw_on = P_[P_SW] > 0.0
     swrange = P_[P_SWRANGE]
@@ -360,8 +364,8 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
         c_l = min(c_l, dl)
         c_r = min(c_r, dr)
         thrust = s[S_ROTOR + i]
-        inc_g = ground_ratio_nb(hz, rad, cap) - 1.0 if ge_on else 0.0
-        inc_c = ceiling_ratio_nb(height - hz, rad, P_[P_A1], P_[P_A2], cap) - 1.0 if ce_on else 0.0
+        inc_g = ground_increment_nb(hz, r2, thr, cap) if ge_on else 0.0
+        inc_c = ceiling_increment_nb(height - hz, r2cm, P_[P_A1], P_[P_A2], thr, cap) if ce_on else 0.0
         dwall = min(dl, dr)
         corner = co_on and dwall <= crange and min(dg, dc) <= crange
         k = gain if corner else 1.0
