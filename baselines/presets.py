@@ -35,6 +35,9 @@ class MPCParams:
     :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
     :param qp_backend: QP path backend: "auto" (DAQP when installed, else PIQP),
         "daqp", "piqp" (dense) or "piqp_sparse"; see baselines.qp.
+    :param daqp_rho_soft: DAQP backend: soft-row slack penalty |s|^2 / rho (> 0).
+        The PIQP backends use slack_linear and slack_quadratic instead. 1e-8: row violations
+        below ~1e-8 x multiplier when the rows can be met (1e-6, DAQP's default, left 1e-5).
     :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
     :param sqp_damping: step length in (0, 1] of SQP iterations after the first.
     :param slsqp_maxiter: SLSQP iteration limit.
@@ -55,6 +58,7 @@ class MPCParams:
     slack_linear: float = 1e4
     slack_quadratic: float = 1e2
     qp_backend: str = "auto"
+    daqp_rho_soft: float = 1e-8
     sqp_iters: int = 1
     sqp_damping: float = 0.5
     slsqp_maxiter: int = 200
@@ -84,6 +88,8 @@ class MPCParams:
             raise ValueError(
                 f"qp_backend must be one of ('auto', 'daqp', 'piqp', 'piqp_sparse'), got {self.qp_backend!r}"
             )
+        if not (math.isfinite(self.daqp_rho_soft) and self.daqp_rho_soft > 0):
+            raise ValueError(f"daqp_rho_soft must be a finite number > 0, got {self.daqp_rho_soft!r}")
         if not (0 < self.sqp_damping <= 1):
             raise ValueError(f"sqp_damping must be in (0, 1], got {self.sqp_damping!r}")
         if not (math.isfinite(self.slsqp_ftol) and self.slsqp_ftol > 0):

@@ -17,6 +17,8 @@ and calls the backend's ``update``. Backends (``MPCParams.qp_backend``):
 
 * ``daqp``: DAQP, a dual active-set solver for small dense QPs. Its workspace is set up
   once and every solve starts from the previous step's active set (a real warm start).
+  The safety rows are DAQP soft constraints (one slack per row inside the solver,
+  penalised by |s|^2 / daqp_rho_soft), so its QP has only the 3N inputs.
   Measured the fastest here (bench/mpc_solve.py), so ``auto`` picks it when installed.
 * ``piqp``: PIQP dense interface (interior point; no primal warm start, the warm start
   is the linearisation point). ``piqp_sparse``: its sparse interface (slower here).
@@ -89,35 +91,42 @@ class QPSolver:
 
     # ---- backends ----------------------------------------------------------------------
     def _setup_daqp(self) -> None:
-        m = self.m
-        self._bu = np.concatenate([self.x_u, np.full(m, _INF)])
-        self._bu[~np.isfinite(self._bu)] = _INF
-        self._bl = np.concatenate([self.x_l, self.h_l])
-        self._sense = np.zeros(self.n + m, dtype=np.int32)
-        self._A = np.ascontiguousarray(self.G) if m else np.zeros((0, self.n))
+        # DAQP's own soft constraints: one slack per safety row, penalised by
+        # |s|^2 / daqp_rho_soft inside the solver, so the QP keeps only the 3N inputs
+        nu, m = self.nu, self.m
+        self._H = np.ascontiguousarray(self.P[:nu, :nu])
+        self._f = np.zeros(nu)
+        self._bu = np.concatenate([self.x_u[:nu], np.full(m, _INF)])
+        self._bl = np.concatenate([self.x_l[:nu], np.zeros(m)])
+        self._sense = np.zeros(nu + m, dtype=np.int32)
+        self._sense[nu:] = 8  # DAQP: soft constraint
+        self._A = np.zeros((m, nu))
         self._daqp = daqp.Model()
-        flag, _ = self._daqp.setup(np.ascontiguousarray(self.P), self.c, self._A, self._bu, self._bl,
-                                   self._sense)
+        flag, _ = self._daqp.setup(self._H, self._f, self._A, self._bu, self._bl, self._sense)
         if flag < 0:
             raise RuntimeError(f"DAQP setup failed with exit flag {flag}")
-        self._rows_off = self.n  # row bounds follow the n simple bounds
+        self._daqp.settings = {**self._daqp.settings, "rho_soft": self.problem.params.daqp_rho_soft}
 
-    def _solve_daqp(self) -> tuple[np.ndarray | None, str, int]:
+    def _solve_daqp(self) -> tuple[np.ndarray | None, float, str, int]:
+        nu = self.nu
+        self._f[:] = self.c[:nu]
         if self.m:
-            self._A[:, : self.nu] = self.G[:, : self.nu]
-            self._bl[self._rows_off:] = self.h_l
-            flag = self._daqp.update(f=self.c, A=self._A, blower=self._bl)
+            self._A[:] = self.G[:, :nu]
+            self._bl[nu:] = self.h_l
+            flag = self._daqp.update(f=self._f, A=self._A, blower=self._bl)
         else:
-            flag = self._daqp.update(f=self.c)
+            flag = self._daqp.update(f=self._f)
         if flag < 0:
-            return None, f"DAQP update failed ({flag})", 0
+            return None, 0.0, f"DAQP update failed ({flag})", 0
         x, _, flag, info = self._daqp.solve()
         iters = int(info["iterations"])
         if flag < 1:
             # drop the warm start so that a bad active set cannot persist
-            self._daqp.update(sense=np.zeros_like(self._sense))
-            return None, f"DAQP exit flag {flag}", iters
-        return np.asarray(x), "solved", iters
+            self._daqp.update(sense=self._sense.copy())
+            return None, 0.0, f"DAQP exit flag {flag}", iters
+        x = np.asarray(x)
+        slack = float(np.max(self.h_l - self._A @ x, initial=0.0)) if self.m else 0.0
+        return x, slack, "solved", iters
 
     def _setup_piqp(self) -> None:
         self._piqp = piqp.DenseSolver()
@@ -143,7 +152,7 @@ class QPSolver:
         else:
             self._piqp.setup(P, self.c, None, None, None, None, None, self.x_l, self.x_u)
 
-    def _solve_piqp(self) -> tuple[np.ndarray | None, str, int]:
+    def _solve_piqp(self) -> tuple[np.ndarray | None, float, str, int]:
         if not self.m:
             self._piqp.update(c=self.c)
         elif self.backend == "piqp":
@@ -156,8 +165,9 @@ class QPSolver:
         st = self._piqp.solve()
         res = self._piqp.result
         if st != piqp.PIQP_SOLVED:
-            return None, str(st).split(".")[-1], int(res.info.iter)
-        return res.x, "solved", int(res.info.iter)
+            return None, 0.0, str(st).split(".")[-1], int(res.info.iter)
+        slack = float(res.x[self.nu:].max()) if self.m else 0.0
+        return res.x[: self.nu], slack, "solved", int(res.info.iter)
 
     _solve_piqp_sparse = _solve_piqp
 
@@ -195,7 +205,7 @@ class QPSolver:
                 Jx = J[:, :nu]
                 self.G[:, :nu] = Jx
                 self.h_l[:] = Jx @ U[:nu] - cval
-            x, status, k = solve_backend()
+            x, slack, status, k = solve_backend()
             iters += k
             ok = x is not None and bool(np.all(np.isfinite(x)))
             if not ok:
@@ -207,7 +217,7 @@ class QPSolver:
             # the real-time iteration's damping is the shift to the next control step)
             alpha = 1.0 if it == 0 else pr.params.sqp_damping
             U_new[:nu] = U[:nu] + alpha * (x_u - U[:nu])
-            max_slack = float(x[nu:].max()) if self.m else 0.0
+            max_slack = slack
             step = float(np.max(np.abs(U_new - U)))
             U = U_new
             if step < 1e-7:
