@@ -33,6 +33,11 @@ def test_gymnasium_and_sb3_checkers_pass(kwargs):
     sb3_check_env(env.unwrapped, warn=False)
 
 
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_gymnasium_checker_with_rgb_array_rendering():
+    check_env(gym.make("TunnelFlight-v0", render_mode="rgb_array").unwrapped)
+
+
 def test_spaces_and_layout():
     env = gym.make("TunnelFlight-v0")
     assert env.action_space == gym.spaces.Box(-1, 1, (4,), np.float32)
