@@ -123,22 +123,22 @@ def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s:
     :return: (n, K, obs_dim) predicted observations (float64).
     """
     obs = np.asarray(obs, dtype=float)
-    out = np.repeat(obs[:, None, :], len(horizons_s), axis=1)
-    roll, pitch, yaw = (obs[:, layout["euler_rad"]][:, i] for i in range(3))
-    # Body z axis in the world frame (ZYX Euler angles).
-    zx = np.cos(yaw) * np.sin(pitch) * np.cos(roll) + np.sin(yaw) * np.sin(roll)
-    zy = np.sin(yaw) * np.sin(pitch) * np.cos(roll) - np.cos(yaw) * np.sin(roll)
-    zz = np.maximum(np.cos(pitch) * np.cos(roll), 0.2)
-    az_cmd = obs[:, layout["last_action"]][:, 2] * config.accel_limit_z_mps2
-    lift = (config.gravity_mps2 + az_cmd) / zz
-    acc = np.stack([lift * zx, lift * zy, np.zeros_like(zx)], axis=-1)  # (n, 3)
-    t = np.asarray(horizons_s, dtype=float)[None, :, None]  # (1, K, 1)
+    t = np.asarray(horizons_s, dtype=float)
+    out = np.empty((obs.shape[0], t.size, obs.shape[1]))
+    out[:] = obs[:, None, :]
+    euler = obs[:, layout["euler_rad"]]
+    (cr, cp, cy), (sr, sp, sy) = np.cos(euler).T, np.sin(euler).T
+    # Body z axis in the world frame (ZYX Euler angles): thrust direction.
+    zz = np.maximum(cp * cr, 0.2)
+    lift = (config.gravity_mps2 + obs[:, layout["last_action"].start + 2] * config.accel_limit_z_mps2) / zz
+    acc = np.zeros((obs.shape[0], 1, 3))
+    acc[:, 0, 0] = lift * (cy * sp * cr + sy * sr)
+    acc[:, 0, 1] = lift * (sy * sp * cr - cy * sr)
+    t = t[None, :, None]  # (1, K, 1)
     ta = np.minimum(t, lag_s)  # time under the present acceleration
-    v = obs[:, None, layout["vel_mps"]]
-    a = acc[:, None, :]
-    dp = v * t + a * ta * (t - 0.5 * ta)  # (n, K, 3)
+    dp = obs[:, None, layout["vel_mps"]] * t + acc * (ta * (t - 0.5 * ta))  # (n, K, 3)
     out[..., layout["pos_m"]] += dp
-    out[..., layout["vel_mps"]] += a * ta
+    out[..., layout["vel_mps"]] += acc * ta
     out[..., layout["clearance_m"]] += dp @ SURFACE_NORMALS.T
     out[..., layout["sphere_center_rel_m"]] += obs[:, None, layout["sphere_vel_mps"]] * t - dp
     return out
