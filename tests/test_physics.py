@@ -247,3 +247,20 @@ def test_observation_lookahead_matches_the_reference_function(task):
         # float32 rounding of p_ref - p; the bounding rows use angle addition (~1e-15).
         np.testing.assert_allclose(env.obs_layout.ref_rel(obs), ref - p, atol=2e-6)
         np.testing.assert_allclose(info[dyn.I_REFPOS:dyn.I_REFPOS + 3], ref[0], atol=0)
+
+
+def test_rk4_converges_at_fourth_order():
+    # Constant body thrust and torque with gyroscopic coupling: the exact solution is
+    # unknown in closed form, so compare successive halvings (error ratio 2^4 = 16).
+    def run(dt):
+        s = np.zeros(dyn.STATE_SIZE)
+        s[dyn.S_QUAT] = 1.0
+        s[dyn.S_OMEGA:dyn.S_OMEGA + 3] = (0.5, -0.3, 0.8)
+        for _ in range(round(0.8 / dt)):
+            dyn._rk4(s, 16.0, 0.02, -0.01, 0.005, 0.1, 0.0, -0.2, 1.5, G, 0.1, 0.12, 0.2, dt)
+        return s[:13].copy()
+
+    x = [run(0.04 / 2**k) for k in range(4)]
+    e = [np.abs(x[k] - x[k + 1]).max() for k in range(3)]
+    for k in range(2):
+        assert 12 < e[k] / e[k + 1] < 20
