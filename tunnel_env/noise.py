@@ -13,11 +13,11 @@ Channels 0-2 drive the wind (x, y, z), channels 3 + 2 i and 4 + 2 i the sidewall
 ``np_random`` at reset, so the whole episode flows from the Gymnasium seed.
 
 Why uniform innovations and not Box-Muller normals: each OU state is a geometric sum of
-many innovations (about (1 + a) / (1 - a) effective terms, a = exp(-dt / tau): ~400 for
-the wind, ~20 for the sidewall), so it is Gaussian by the central limit theorem to within
+many innovations (about (1 + a^2) / (1 - a^2) effective terms, a = exp(-dt / tau): ~200 for
+the wind, ~10 for the sidewall), so it is Gaussian by the central limit theorem to within
 an excess kurtosis of -1.2 (1 - a^2) / (1 + a^2) (-0.006 wind, -0.12 sidewall), while a
 uniform costs one hash instead of two hashes, a log, a sqrt, a sin and a cos (measured
-~5 ns vs ~50 ns a pair). ``normal_pair`` (Box-Muller) is kept for users who want exact
+~2 ns per innovation vs 30-50 ns per Box-Muller pair). ``normal_pair`` (Box-Muller) is kept for users who want exact
 normals from the same stream.
 """
 
