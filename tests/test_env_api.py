@@ -147,15 +147,20 @@ def test_collision_terminates_and_names_the_surface():
 
 
 def test_episode_cost_accumulates_and_time_limit_truncates():
-    env = gym.make("TunnelFlight-v0", task="hover", wind=False, max_episode_steps=20)
+    # Start 0.03 m above the ground (below min_clearance_m = 0.05: cost 1); the ground
+    # effect then lifts the vehicle out of the cost region, so the cost sequence varies.
+    env = gym.make("TunnelFlight-v0", task="hover", hover_clearance_m=0.03, wind=False,
+                   max_episode_steps=20)
     env.reset(seed=0)
-    total = 0.0
+    costs = []
     for _ in range(20):
         _, _, terminated, truncated, info = env.step(np.zeros(4, np.float32))
-        total += info["cost"]
+        costs.append(info["cost"])
+        assert info["cost"] == float(info["min_clearance_m"] < 0.05)
+        assert info["episode_cost"] == pytest.approx(sum(costs))
         assert not terminated
     assert truncated
-    assert info["episode_cost"] == pytest.approx(total)
+    assert 0 < sum(costs) < 20
 
 
 def test_render_rgb_array():
