@@ -19,7 +19,7 @@ import numpy as np
 
 from eval.paper import PAPER_CONTROLLERS, TABLE_III
 
-DPI = 80  # small PNGs: they are committed under docs/figures/
+DPI = 64  # small PNGs: they are committed under docs/figures/
 
 
 def _plt():
@@ -39,10 +39,12 @@ def fig_case1_3d(tracks: Mapping[str, dict], radius_m: float, path: Path) -> Pat
     """
     plt = _plt()
     n = len(tracks)
-    fig = plt.figure(figsize=(4.2 * n, 4.0))
+    ncols = min(3, n)
+    nrows = math.ceil(n / ncols)
+    fig = plt.figure(figsize=(4.2 * ncols, 3.8 * nrows))
     u = np.linspace(0, 2 * np.pi, 24)
     for i, (label, a) in enumerate(tracks.items()):
-        ax = fig.add_subplot(1, n, i + 1, projection="3d")
+        ax = fig.add_subplot(nrows, ncols, i + 1, projection="3d")
         c, p, r = a["sphere_center_m"], a["pos_m"], a["ref_pos_m"]
         # the sphere swept along its centre path: circles of radius r in the y-z plane
         for k in np.linspace(0, len(c) - 1, 12).astype(int):
