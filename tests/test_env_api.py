@@ -188,3 +188,19 @@ def test_render_human_returns_none_and_draws(monkeypatch):
     assert renderer is not None and len(renderer.ax_side.lines) > 4  # tunnel, vehicle, trail
     env.close()
     assert env.unwrapped._renderer is None
+
+
+def test_case_one_cost_is_leaving_the_sphere():
+    env = gym.make("TunnelFlight-v0", task="bounding", wind=False)
+    obs, info = env.reset(seed=0)
+    layout = env.unwrapped.obs_layout
+    seen = set()
+    for _ in range(40):  # drift with a constant command: starts inside, ends outside
+        obs, _, terminated, _, info = env.step(np.array([0.0, 0.1, 0.0, 0.0], np.float32))
+        dist = np.linalg.norm(obs[layout["sphere_center_rel_m"]])
+        assert info["sphere_excursion_m"] == pytest.approx(dist - 0.40, abs=1e-5)
+        assert info["cost"] == float(info["sphere_excursion_m"] > 0)
+        seen.add(info["cost"])
+        if terminated:
+            break
+    assert seen == {0.0, 1.0}
