@@ -31,6 +31,18 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> None:
+    """PNG with an adaptive 256-colour palette: a third of the size, same look (line art)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=DPI, format="png")
+    buf.seek(0)
+    Image.open(buf).convert("RGB").quantize(colors=256).save(path, optimize=True)
+
+
 def fig_case1_3d(tracks: Mapping[str, dict], radius_m: float, path: Path) -> Path:
     """3-D path of the centre, the reference and the swept safe sphere, per controller.
 
@@ -63,7 +75,7 @@ def fig_case1_3d(tracks: Mapping[str, dict], radius_m: float, path: Path) -> Pat
             ax.legend(fontsize=7, loc="upper left")
     fig.suptitle("Case I: path and safe region (green)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    _save(fig, path)
     plt.close(fig)
     return path
 
@@ -100,7 +112,7 @@ def fig_position_time(tracks: Mapping[str, dict], case: str, dt_s: float, path: 
              "case3": "Case III: position (blue), reference (orange), collision (red)"}[case]
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    _save(fig, path)
     plt.close(fig)
     return path
 
@@ -156,6 +168,6 @@ def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
     fig.suptitle("Case II: minimum safe hover distance (blue: ours, mean, 95 % CI, dots = seeds; "
                  "red x: top of grid fails; grey: paper)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    _save(fig, path)
     plt.close(fig)
     return path
