@@ -288,3 +288,16 @@ def test_mpc_cbf_keeps_h_nonnegative_on_its_model_near_surfaces_case_iii(seed):
 
     dmax = pol.params.barrier.disturbance(CFG_III)
     assert _run_model(pol, CFG_III, x0, _disturbances(seed, 30, dmax), 30, ref) >= -1e-9
+
+
+def test_paper_lambda_cannot_be_met_in_the_sphere_default_can():
+    """lambda = 8 asks h >= 2 at rest (a 0.67 m margin at a_max = 3) inside a 0.40 m
+    sphere: the rows need slack even at the centre; the default preset's need none."""
+    obs = _bounding_obs(CFG_I, _state(CENTER))
+    paper = make_policy("mpc_cbf", CFG_I, preset="paper")
+    default = make_policy("mpc_cbf", CFG_I)
+    paper.predict(obs)
+    default.predict(obs)
+    assert paper.params.barrier.lam == 8.0 and paper.params.w_input_rate == 0.0
+    assert paper.last_diagnostics["max_slack"] > 0.1 and paper.last_diagnostics["fallback"] is None
+    assert default.last_diagnostics["max_slack"] < 1e-6
