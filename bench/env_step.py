@@ -20,6 +20,7 @@ import statistics
 import time
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 import tunnel_env  # noqa: F401
@@ -105,9 +106,13 @@ def main() -> None:
           f"CPU {t_cpu / p_cpu:.2f}x (target <= 2x)")
     ratios = [p[0] / t[0] for p, t in zip(pend, tf, strict=True)]
     print(f"  per-repeat wall ratios: {', '.join(f'{r:.2f}' for r in ratios)}")
+    print(f"numba threading layer (set NUMBA_THREADING_LAYER to choose): "
+          f"{numba.config.THREADING_LAYER}, threads {numba.get_num_threads()}")
     for n in args.num_envs:
         steps = max(args.vec_steps, 20000 // n)
         rate, cpu, term = time_vector(n, steps, args.repeats)
+        if n == args.num_envs[0]:
+            print(f"  layer in use: {numba.threading_layer()}")
         print(f"vector env {n:5d} envs: {rate:12.0f} env-steps/s wall, {cpu:6.2f} us CPU per "
               f"env-step (all threads), terminations per env-step {term:.4f}")
 
