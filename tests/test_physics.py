@@ -264,3 +264,17 @@ def test_rk4_converges_at_fourth_order():
     e = [np.abs(x[k] - x[k + 1]).max() for k in range(3)]
     for k in range(2):
         assert 12 < e[k] / e[k + 1] < 20
+
+
+def test_clearance_is_mirror_symmetric_across_the_tunnel():
+    # Reflecting y -> W - y maps attitude (w, x, y, z) -> (w, -x, y, -z) and swaps the
+    # walls; ground and ceiling clearances are unchanged.
+    cfg = TunnelFlightConfig()
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        p = np.array([3.0, rng.uniform(0.5, 1.5), rng.uniform(0.5, 1.5)])
+        a = envelope_clearance_m(p, q, cfg)
+        b = envelope_clearance_m([p[0], 2.0 - p[1], p[2]], [q[0], -q[1], q[2], -q[3]], cfg)
+        np.testing.assert_allclose(b, a[[0, 1, 3, 2]], atol=1e-12)
