@@ -147,12 +147,33 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     return cfg
 
 
-def evaluate(cfg: EvalConfig) -> dict:
-    """Run every job of ``cfg``; return summaries, aggregate, table and recorded tracks."""
+def validate(cfg: EvalConfig) -> list[ControllerSpec]:
+    """Check every controller name and env keyword here, before any worker starts.
+
+    :raises ValueError: naming the controller, field or clearance that is wrong.
+    """
+    from tunnel_env.config import TunnelFlightConfig
+
     labels = list(cfg.controllers)
     if cfg.learned:
         labels += [c for c in _shipped_learned() if c not in labels]
-    specs = [ControllerSpec.parse(c) for c in labels]  # validates every name up front
+    specs = [ControllerSpec.parse(c) for c in labels]
+    for spec in specs:
+        if not spec.scripted and not learned_tasks(spec):
+            raise FileNotFoundError(f"controller {spec.label!r}: no shipped policy under train/policies/")
+    for case in cfg.cases:
+        if case == "case2":
+            for surf in protocols.HOVER_SURFACES:  # the grid's top must fit the tunnel
+                TunnelFlightConfig.from_kwargs(**{**cfg.env_kwargs, "task": "hover", "surface": surf,
+                                                  "hover_clearance_m": max(cfg.hover_grid_m)})
+        else:
+            TunnelFlightConfig.from_kwargs(**{**cfg.env_kwargs, "task": protocols.CASE_TASK[case]})
+    return specs
+
+
+def evaluate(cfg: EvalConfig) -> dict:
+    """Run every job of ``cfg``; return summaries, aggregate, table and recorded tracks."""
+    specs = validate(cfg)
     labels = [s.label for s in specs]
     seeds = range(cfg.seed_start, cfg.seed_start + cfg.seeds)
     jobs: list = []
@@ -253,8 +274,13 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     cfg = config_from_args(args)
+    try:
+        validate(cfg)
+    except (ValueError, TypeError, FileNotFoundError) as err:
+        parser.error(str(err))  # exit status 2 with the message, no traceback
     res = evaluate(cfg)
     print(res["table"])
     for note in res["skipped"]:

@@ -105,6 +105,21 @@ def test_job_validation():
     assert len(protocols.hover_jobs([c], range(2))) == 6  # 3 surfaces x 2 seeds
 
 
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [(["--controllers", "mpc_cbf:osqp"], "solver"),
+     (["--cases", "case2", "--hover-grid", "1.5,0.5"], "hover_clearance_m"),
+     (["--controllers", "run=/nonexistent/run", "--cases", "case1"], "no run config")],
+)
+def test_cli_rejects_bad_input_before_running(argv, needle, capsys):
+    from eval.__main__ import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv + ["--no-progress"])
+    assert exc.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
 # ---- tables ---------------------------------------------------------------------------------
 def _rows():
     rows = []
