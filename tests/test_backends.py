@@ -80,3 +80,15 @@ def test_local_backend_matches_serial(serial_results):
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
 def test_ray_backend_matches_serial(serial_results):
     _same(serial_results, run_jobs(_small_jobs(), backend="ray", workers=2))
+
+
+def test_hover_search_reference_level(serial_results):
+    # the top of the grid is the reference hover: zero excess by construction, and it
+    # passes unless it collides; a level is recorded for every clearance walked
+    search = serial_results[-1]
+    s, levels = search["summary"], search["levels"]
+    assert s["case"] == "case2" and s["levels_m"] == [lv["hover_clearance_m"] for lv in levels]
+    assert levels[0]["excess_error_m"] == 0.0
+    assert levels[0]["passed"] == (not levels[0]["collision"])
+    if s["passed"][0]:
+        assert s["min_safe_distance_m"] in s["levels_m"]
