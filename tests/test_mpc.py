@@ -301,3 +301,22 @@ def test_paper_lambda_cannot_be_met_in_the_sphere_default_can():
     assert paper.params.barrier.lam == 8.0 and paper.params.w_input_rate == 0.0
     assert paper.last_diagnostics["max_slack"] > 0.1 and paper.last_diagnostics["fallback"] is None
     assert default.last_diagnostics["max_slack"] < 1e-6
+
+
+@pytest.mark.parametrize("preset", ["default", "paper"])
+@pytest.mark.parametrize("q0,w0", [((0.45, 0, 0), (0, 0, 0)), ((0.5, 0.1, 0), (0.3, 0, 0)),
+                                   ((0.0, 0.7, 0), (0, 0, 0))])
+def test_mpc_cbf_steers_back_from_outside_the_sphere(preset, q0, w0):
+    """h < 0 is not infeasibility: from outside (moving further out, even) the plan
+    returns inside within 5 steps on the model and stays there, without a fallback."""
+    pol = make_policy("mpc_cbf", CFG_I, preset=preset)
+    x = _state(CENTER + np.array(q0), CVEL + np.array(w0))
+    assert pol.problem.h_now().size == 1
+    exc = []
+    for k in range(40):
+        a, _ = pol.predict(_bounding_obs(CFG_I, x, t=k * DT, amp=0.9))
+        x = step(x, a.astype(float) * np.array(CFG_I.accel_limits), DT)
+        exc.append(np.linalg.norm(x[:3] - (CENTER + CVEL * (k + 1) * DT)) - CFG_I.sphere_radius_m)
+    exc = np.array(exc)
+    assert np.all(exc[5:] <= 0.0), exc
+    assert all(d["fallback"] is None for d in pol.diagnostics)
