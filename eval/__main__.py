@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Case II clearances, m: start:stop:step or a descending list "
                         "(full 0.60:0.02:0.02, quick 0.6,0.4,0.3,0.2,0.1,0.05)")
     p.add_argument("--hover-tol", type=float, default=protocols.DEFAULT_HOVER_TOL_M,
-                   help="Case II steady-state RMS error allowed, m (default 0.05)")
+                   help="Case II: RMS deviation from the reference hover allowed, m (default 0.05)")
     p.add_argument("--backend", choices=BACKENDS, default="local", help="where episodes run")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
