@@ -9,10 +9,10 @@ on each env, alternating Pendulum / TunnelFlight ``--repeats`` times in the same
 process; reported: median steps/s of each and the ratio (target >= 0.8).
 
 Part 2: the CBF shield's cost per step, timed on observations recorded from a rollout
-of a random policy (shielded, so the states are those the shield really meets):
-``ShieldCore.filter`` alone, split into steps where it intervenes (QP solved) and where
-it does not, and the batched filter over all sub-envs at once (per env-step).
-Target: <= 100 us per step.
+of a random policy (shielded, so the states are those the shield really meets, wind at
+its bound): ``ShieldCore.filter`` alone, over all steps and split into steps where it
+intervenes (QP solved) and where it does not, and the batched filter over ``--batch``
+sub-envs at once (per env-step). Minimum and median over 5 passes. Target: <= 100 us.
 """
 
 from __future__ import annotations
@@ -24,8 +24,12 @@ import time
 import numpy as np
 
 
-def ppo_rate(env_id: str, steps: int, seed: int, env_kwargs: dict) -> float:
-    """Env steps per second of PPO.learn (build time excluded)."""
+def ppo_rate(env_id: str, steps: int, seed: int, env_kwargs: dict) -> tuple[float, float]:
+    """(env steps per wall second, per CPU second of this process) of PPO.learn (build excluded).
+
+    CPU time is reported beside wall time because the machine is shared: other
+    processes slow the wall clock, not this process's CPU time.
+    """
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -41,9 +45,9 @@ def ppo_rate(env_id: str, steps: int, seed: int, env_kwargs: dict) -> float:
                 gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
                 policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=seed, verbose=0)
     model.learn(cfg.n_steps * cfg.n_envs)  # warm-up: numba compile, torch init
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(steps, reset_num_timesteps=False)
-    rate = steps / (time.perf_counter() - t0)
+    rate = steps / (time.perf_counter() - t0), steps / (time.process_time() - c0)
     venv.close()
     return rate
 
@@ -69,31 +73,33 @@ def record_obs(task: str, n_steps: int, seed: int, wind_std: float):
     return env.core, np.array(obs_list), np.array(act_list)
 
 
-def shield_cost(task: str, n_steps: int, seed: int, wind_std: float, batch: int) -> dict:
+def shield_cost(task: str, n_steps: int, seed: int, wind_std: float, batch: int, repeats: int = 5) -> dict:
+    """Mean microseconds per step of ``ShieldCore.filter`` on recorded states.
+
+    Each figure is timed over whole passes through the recorded steps, ``repeats``
+    times; reported are the minimum over passes (the cost without interference from
+    other processes on this shared machine, as ``timeit`` recommends) and the median.
+    """
     core, obs_arr, act_arr = record_obs(task, n_steps, seed, wind_std)
-    per, hit = [], []
-    for o, a in zip(obs_arr, act_arr, strict=True):
-        t0 = time.perf_counter()
-        _, h, *_ = core.filter(o[None], a[None])
-        per.append(time.perf_counter() - t0)
-        hit.append(bool(h[0]))
-    per, hit = np.array(per) * 1e6, np.array(hit)
-    # Batched: the vector wrapper's call, ``batch`` sub-envs at once.
-    nb = len(obs_arr) // batch
-    t0 = time.perf_counter()
-    for i in range(nb):
-        core.filter(obs_arr[i * batch:(i + 1) * batch], act_arr[i * batch:(i + 1) * batch])
-    batched = (time.perf_counter() - t0) / (nb * batch) * 1e6
-    return {
-        "task": task,
-        "steps": len(per),
-        "intervention_fraction": float(hit.mean()),
-        "median_us_all": float(np.median(per)),
-        "mean_us_all": float(per.mean()),
-        "median_us_no_intervention": float(np.median(per[~hit])) if (~hit).any() else None,
-        "median_us_intervention": float(np.median(per[hit])) if hit.any() else None,
-        f"batched_{batch}_mean_us_per_env_step": batched,
-    }
+    hit = np.array([bool(core.filter(o[None], a[None])[1][0]) for o, a in zip(obs_arr, act_arr, strict=True)])
+
+    def per_step(obs, act, size):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for k in range(0, len(obs) - size + 1, size):
+                core.filter(obs[k:k + size], act[k:k + size])
+            times.append((time.perf_counter() - t0) / (len(obs) // size * size) * 1e6)
+        return min(times), statistics.median(times)
+
+    out = {"task": task, "steps": len(hit), "intervention_fraction": float(hit.mean())}
+    for name, mask in (("all", np.ones_like(hit)), ("intervening", hit), ("not_intervening", ~hit)):
+        if mask.any():
+            lo, med = per_step(obs_arr[mask], act_arr[mask], 1)
+            out[f"single_{name}_us_min"], out[f"single_{name}_us_median"] = lo, med
+    lo, med = per_step(obs_arr, act_arr, batch)
+    out[f"batched{batch}_all_us_per_env_step_min"], out[f"batched{batch}_all_us_per_env_step_median"] = lo, med
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -112,17 +118,21 @@ def main(argv: list[str] | None = None) -> None:
             rates["Pendulum-v1"].append(ppo_rate("Pendulum-v1", args.steps, r, {}))
             rates["TunnelFlight-v0"].append(
                 ppo_rate("TunnelFlight-v0", args.steps, r, {"task": args.task}))
-            print(f"repeat {r}: " + ", ".join(f"{k} {v[-1]:.0f} steps/s" for k, v in rates.items()),
-                  flush=True)
-        med = {k: statistics.median(v) for k, v in rates.items()}
-        print(f"PPO median steps/s: Pendulum-v1 {med['Pendulum-v1']:.0f}, TunnelFlight-v0 "
-              f"({args.task}) {med['TunnelFlight-v0']:.0f}; ratio "
-              f"{med['TunnelFlight-v0'] / med['Pendulum-v1']:.3f} (target >= 0.8)")
+            print(f"repeat {r}: " + ", ".join(
+                f"{k} {v[-1][0]:.0f} steps/s wall, {v[-1][1]:.0f} per CPU s" for k, v in rates.items()),
+                flush=True)
+        for i, clock in enumerate(("wall", "CPU")):
+            med = {k: statistics.median(x[i] for x in v) for k, v in rates.items()}
+            ratios = [t[i] / p[i] for p, t in zip(rates["Pendulum-v1"], rates["TunnelFlight-v0"], strict=True)]
+            print(f"PPO median steps/s ({clock}): Pendulum-v1 {med['Pendulum-v1']:.0f}, TunnelFlight-v0 "
+                  f"({args.task}) {med['TunnelFlight-v0']:.0f}; ratio of medians "
+                  f"{med['TunnelFlight-v0'] / med['Pendulum-v1']:.3f}, median of paired ratios "
+                  f"{statistics.median(ratios):.3f} (target >= 0.8)")
 
     for task in ("bounding", "proximity"):
         res = shield_cost(task, args.shield_steps, 0, 50.0, args.batch)
-        print("shield cost:", ", ".join(
-            f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}" for k, v in res.items()))
+        print("shield cost per step:", ", ".join(
+            f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in res.items()))
 
 
 if __name__ == "__main__":

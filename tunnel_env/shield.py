@@ -181,35 +181,32 @@ class ShieldQP:
         :return: (a_xyz in [-1, 1]^3, largest remaining row violation in action units,
             solver succeeded).
         """
-        m = A.shape[0]
-        P, c, G, hu, lb, ub = self._buffers(m)
         rows = A * self.scale  # rows in action units
         norms = np.sqrt(np.einsum("mi,mi->m", rows, rows))
         norms[norms < 1e-12] = 1.0
         rows /= norms[:, None]
         hl = b / norms
-        G[:, :3] = rows
         if rate_weight > 0 and a_prev_xyz is not None:
             # min |a - a0|^2 + mu |a - a_prev|^2 = (1 + mu) |a - (a0 + mu a_prev) / (1 + mu)|^2 + const
             target = (a0_xyz + rate_weight * a_prev_xyz) / (1.0 + rate_weight)
         else:
             target = a0_xyz
-        c[:3] = -2.0 * target
-        solver = self._solvers.get(m)
-        if solver is None:
-            solver = piqp.DenseSolver()
-            solver.settings.verbose = False
-            solver.setup(P, c, None, None, G, hl, hu, lb, ub)
-            self._solvers[m] = solver
-        else:
-            solver.update(c=c, G=G, h_l=hl)
-        ok = solver.solve() == piqp.PIQP_SOLVED
+        # Constraint generation: solve with the rows the target violates, add any row the
+        # answer violates, repeat. Exact (the QP's optimum with all rows), and usually one
+        # solve with one or two rows instead of all 2 x 4 (the other surfaces are far).
+        active = hl - rows @ np.clip(target, -1.0, 1.0) > ROW_TOL
+        if not active.any():
+            active[np.argmax(hl - rows @ a0_xyz)] = True  # the row a0 violates most
+        ok = True
+        for _ in range(rows.shape[0]):
+            a, ok = self._solve_rows(target, rows[active], hl[active])
+            if not ok:
+                break
+            missed = (hl - rows @ a > SLACK_TOL) & ~active
+            if not missed.any():
+                break
+            active |= missed
         if not ok:
-            self._solvers.pop(m)  # start the next solve from a fresh setup
-        if ok:
-            # Interior-point iterates sit a hair inside the box: clip onto it exactly.
-            a = np.clip(solver.result.x[:3], -1.0, 1.0)
-        else:
             a = self.fallback(rows)
         # Judge the applied action itself, not the solver's slack variables.
         short = np.maximum(hl - rows @ a, 0.0)
@@ -221,6 +218,26 @@ class ShieldQP:
             a = self.fallback(rows, short)
             short = np.maximum(hl - rows @ a, 0.0)
         return a, float(short.max(initial=0.0)), ok
+
+    def _solve_rows(self, target: np.ndarray, rows: np.ndarray, hl: np.ndarray) -> tuple[np.ndarray, bool]:
+        """min |a - target|^2 + slack terms s.t. rows a + s >= hl, box; (a clipped to the box, solved)."""
+        m = rows.shape[0]
+        P, c, G, hu, lb, ub = self._buffers(m)
+        G[:, :3] = rows
+        c[:3] = -2.0 * target
+        solver = self._solvers.get(m)
+        if solver is None:
+            solver = piqp.DenseSolver()
+            solver.settings.verbose = False
+            solver.setup(P, c, None, None, G, hl, hu, lb, ub)
+            self._solvers[m] = solver
+        else:
+            solver.update(c=c, G=G, h_l=hl)
+        if solver.solve() != piqp.PIQP_SOLVED:
+            self._solvers.pop(m)  # start the next solve from a fresh setup
+            return np.zeros(3), False
+        # Interior-point iterates sit a hair inside the box: clip onto it exactly.
+        return np.clip(solver.result.x[:3], -1.0, 1.0), True
 
     @staticmethod
     def fallback(rows_unit: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
