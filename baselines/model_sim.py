@@ -3,8 +3,8 @@
 Used by the tests and the benchmark to exercise the controllers without the full
 environment: the state moves by the exact ZOH double integrator plus an optional
 bounded disturbance, and the observation is filled in the published layout.
-Clearances use a rigid level envelope (horizontal half-span arm + rotor radius,
-vertical half-height of the body box), the attitude-free part of the env's envelope.
+Clearances use the env's envelope at level attitude (tunnel_env.geometry), so they
+match the environment's for a level vehicle.
 """
 
 from __future__ import annotations
@@ -13,13 +13,13 @@ import numpy as np
 
 from baselines.model import simulate
 from tunnel_env.config import TunnelFlightConfig
+from tunnel_env.geometry import level_half_extents_m
 from tunnel_env.layout import ObsLayout
 
 
 def level_clearance(config: TunnelFlightConfig, pos: np.ndarray) -> np.ndarray:
     """Clearance (4,) of a level vehicle at pos: ground, ceiling, wall_left, wall_right."""
-    hz = config.body_half_extents_m[2]
-    hy = config.horizontal_extent_m
+    hz, hy = level_half_extents_m(config)
     return np.array([
         pos[2] - hz, config.tunnel_height_m - pos[2] - hz,
         pos[1] - hy, config.tunnel_width_m - pos[1] - hy,
