@@ -52,15 +52,18 @@ class BarrierParams:
 
     :param gamma: relaxation coefficient gamma > 0 (1/s; paper Table II: 3).
     :param z: exponent, an odd positive integer so h^z keeps the sign of h (paper: 3).
-    :param lam: disturbance-rejection lambda >= 0 (paper Table II: 8). At rest the
-        condition keeps h >= lam^(1/z), a margin lam^(2/z) / (2 a_max) metres.
+    :param lam: disturbance-rejection lambda >= 0 (paper Table II: 8; default 0.05,
+        assumption: a 3 cm margin). At rest the condition keeps h >= lam^(1/z), a
+        margin lam^(2/z) / (2 a_max) metres.
     :param accel_max_mps2: a_max of the braking distance, > 0. ``None`` means "the
         smallest axis limit minus the disturbance bound" (derived from the config).
     :param disturbance_mps2: declared disturbance bound (m/s^2, norm) used by the
         robust rows. ``None`` means config.wind_max_mps2 + sidewall force / mass.
-    :param robust: add the worst case of the disturbance bound to every row.
+    :param robust: add the worst case of the disturbance bound to the rows (default
+        True, assumption: DESIGN §7 asks the default to account for the bound).
     :param radius_margin_m: Case I, shrink the sphere radius by this much (>= 0).
-    :param eps_m: smoothing length of the square root and of the centre direction (m, > 0).
+    :param eps_m: smoothing length of the square root and of the centre direction
+        (m, in (0, 0.1]; 1 mm, assumption).
     """
 
     gamma: float = 3.0
