@@ -254,11 +254,17 @@ def _disturbances(seed, steps, dmax):
 
 
 def _safe_start_i(rng, pol):
+    """A start with h >= 0 that is also viable: its whole speed can be braked within the
+    distance left (|w|^2 / (2 a_max) <= r - |q|). h1 >= 0 alone is not enough: h1 only
+    counts the radial speed, and a fast tangential motion carries the vehicle out (it
+    needs |w_t|^2 / |q| of centripetal acceleration); see docs/controllers.md."""
+    pr = pol.problem
     while True:
         q = rng.uniform(-0.35, 0.35, size=3)
         w = rng.uniform(-0.8, 0.8, size=3)
         x = _state(CENTER + q, CVEL + w)
-        if _true_h(pol, CFG_I, x, 0.0) >= 0:
+        viable = w @ w <= 2 * pr.accel_max * (pr.radius - np.linalg.norm(q))
+        if viable and _true_h(pol, CFG_I, x, 0.0) >= 0:
             return x
 
 
