@@ -68,6 +68,19 @@ def test_evaluate_policy_runs_the_controllers():
     assert len(pol.diagnostics) == 60 and all(d["fallback"] is None for d in pol.diagnostics)
 
 
+def test_evaluate_policy_on_a_vector_env_keeps_one_plan_per_env():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    venv = make_vec_env("TunnelFlight-v0", n_envs=2, seed=3,
+                        env_kwargs={"task": "bounding", "max_episode_steps": 20})
+    config = venv.get_attr("config")[0]
+    pol = make_policy("mpc_cbf", config)
+    rewards, lengths = evaluate_policy(pol, venv, n_eval_episodes=2, return_episode_rewards=True)
+    assert lengths == [20, 20] and all(0.0 < r <= 20.0 for r in rewards)
+    assert len(pol._plans) == 2 and not np.allclose(pol._plans[0], pol._plans[1])
+
+
 @pytest.mark.parametrize("name", ["mpc_hc", "mpc_cbf"])
 def test_case_ii_hover_holds_without_collision(name):
     env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
