@@ -75,6 +75,9 @@ SLACK_QUAD = 1e-3
 # A row counts as satisfied up to this tolerance (row units), so floating-point noise
 # in an already-safe action never triggers a solve.
 ROW_TOL = 1e-9
+# Violation below this after the solve (action units along the row normal) is solver
+# tolerance, not infeasibility.
+SLACK_TOL = 1e-6
 # Look-ahead times (s) at which the rows are imposed, and the extra clearance margin
 # (m) on top of config.min_clearance_m: see predict_obs and docs/training.md.
 DEFAULT_HORIZONS_S = (0.2, 0.5)
@@ -96,9 +99,6 @@ def shield_params() -> BarrierParams:
     at most sqrt(2 a_max eps)). Measured in tests/test_shield.py and docs/training.md.
     """
     return BarrierParams.default().with_(eps_m=0.1)
-# Violation below this after the solve (action units along the row normal) is solver
-# tolerance, not infeasibility.
-SLACK_TOL = 1e-6
 
 
 def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s: np.ndarray,
