@@ -12,6 +12,7 @@ relative to the vehicle centre: add ``pos_m`` to get world positions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -40,7 +41,7 @@ class ObsLayout:
             ("ref_rel_m", 3 * n, f"reference p_ref(k+i) - pos_m for i = 0..{n - 1}, row-major (i, xyz)"),
         )
 
-    @property
+    @cached_property  # built once: lookups sit on every controller's hot path
     def slices(self) -> dict[str, slice]:
         out, start = {}, 0
         for name, size, _ in self.fields:
@@ -48,7 +49,7 @@ class ObsLayout:
             start += size
         return out
 
-    @property
+    @cached_property
     def size(self) -> int:
         return sum(size for _, size, _ in self.fields)
 
