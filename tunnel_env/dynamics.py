@@ -35,7 +35,7 @@ from tunnel_env.geometry import (
     ARM_SIGN_X,
     ARM_SIGN_Y,
     SPIN_SIGN,
-    disk_clearances,
+    envelope_clearances,
     rotation_from_quat,
 )
 from tunnel_env.noise import channel_counter, innovation, ou_coeffs
@@ -444,28 +444,11 @@ def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces)
 @njit(cache=True)
 def _clearances(s, P_):
     """Envelope clearances (ground, ceiling, wall_left, wall_right) of state row s."""
-    qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
-    py, pz = s[S_POS + 1], s[S_POS + 2]
-    width, height, d, rad = P_[P_W], P_[P_H], P_[P_ARMD], P_[P_R]
-    bx, by, bz = P_[P_BX], P_[P_BY], P_[P_BZ]
-    ez = bx * abs(r20) + by * abs(r21) + bz * abs(r22)
-    ey = bx * abs(r10) + by * abs(r11) + bz * abs(r12)
-    c_g = pz - ez
-    c_c = height - pz - ez
-    c_l = py - ey
-    c_r = width - py - ey
-    for i in range(4):
-        bxi = d * ARM_SIGN_X[i]
-        byi = d * ARM_SIGN_Y[i]
-        hy = py + r10 * bxi + r11 * byi
-        hz = pz + r20 * bxi + r21 * byi
-        dg, dc, dl, dr = disk_clearances(0.0, hy, hz, r12, r22, rad, width, height)
-        c_g = min(c_g, dg)
-        c_c = min(c_c, dc)
-        c_l = min(c_l, dl)
-        c_r = min(c_r, dr)
-    return c_g, c_c, c_l, c_r
+    return envelope_clearances(
+        s[S_POS], s[S_POS + 1], s[S_POS + 2],
+        s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3],
+        P_[P_ARMD], P_[P_R], P_[P_BX], P_[P_BY], P_[P_BZ], P_[P_W], P_[P_H],
+    )
 
 
 @njit(cache=True)
