@@ -15,7 +15,9 @@ from tunnel_env.barriers import (
     barriers_from_obs,
     braking_term,
     cbf_rows,
+    lagged_sphere_rows,
     sphere_barrier,
+    stopping_point_barrier,
     surface_barrier,
 )
 from tunnel_env.config import TunnelFlightConfig
@@ -203,3 +205,73 @@ def test_paper_preset_is_table_ii_and_bad_params_fail_by_name():
                      ({"eps_m": 0.0}, "eps_m"), ({"radius_margin_m": -0.1}, "radius_margin_m")):
         with pytest.raises(ValueError, match=name):
             BarrierParams(**kw)
+
+
+# ---- stopping-point barrier and the lag-aware rows (the shield's Case I form) ----------------
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-0.6, 0.6), min_size=3, max_size=3),
+    st.lists(st.floats(-2, 2), min_size=3, max_size=3),
+)
+def test_stopping_point_barrier_gradients_match_finite_differences(q, w):
+    q, w = np.array(q), np.array(w)
+    h, dq, dw = stopping_point_barrier(q, w, 0.4, 1.5, EPS, 0.05)
+    fq = _fd(lambda x: float(stopping_point_barrier(x, w, 0.4, 1.5, EPS, 0.05)[0]), q)
+    fw = _fd(lambda x: float(stopping_point_barrier(q, x, 0.4, 1.5, EPS, 0.05)[0]), w)
+    assert np.allclose(dq, fq, atol=1e-5) and np.allclose(dw, fw, atol=1e-5)
+
+
+def test_stopping_point_set_is_viable_under_braking():
+    """h1s >= 0 and inside the sphere: braking at a_b against the velocity stays inside
+    (straight path from q to the stopping point, a convex set)."""
+    rng = np.random.default_rng(3)
+    r, a_b, checked = 0.4, 1.5, 0
+    for _ in range(2000):
+        q = rng.uniform(-0.4, 0.4, 3)
+        w = rng.normal(size=3)
+        h, _, _ = stopping_point_barrier(q, w, r, a_b, 1e-6, 1e-6)
+        if h < 0 or np.linalg.norm(q) > r:
+            continue
+        t_stop = np.linalg.norm(w) / a_b
+        t = np.linspace(0, t_stop, 50)[:, None]
+        path = q + w * t - 0.5 * a_b * (w / np.linalg.norm(w)) * t**2
+        assert np.linalg.norm(path, axis=1).max() <= r + 1e-9
+        checked += 1
+    assert checked > 100
+
+
+def test_lagged_rows_are_exact_at_the_linearisation_point_and_affine_in_the_state():
+    cfg = TunnelFlightConfig(task="bounding")
+    params = BarrierParams.default().with_(sphere_form="stopping", robust=False)
+    rng = np.random.default_rng(4)
+    q, w = rng.uniform(-0.3, 0.3, (5, 3)), rng.normal(0, 0.5, (5, 3))
+    a_now, u = rng.uniform(-3, 3, (5, 3)), rng.uniform(-3, 3, (5, 3))
+    A, b, h_u = lagged_sphere_rows(q, w, a_now, u, 0.4, params, cfg, 0.15)
+    # value at u_ref: H(x(T; u)); the row A u >= b there reads H(x(T; u)) >= (1 - gamma T) H(x0)
+    T, tau = cfg.control_dt_s, 0.15
+    e = math.exp(-T / tau)
+    ax = a_now.copy()
+    ax[:, 2] = 0.0
+    # simulate the first-order lag (x, y) and instant z over T, then the lag hold
+    dt, qq, ww, aa = 1e-4, q.copy(), w.copy(), ax.copy()
+    for _ in range(round(T / dt)):
+        aa[:, :2] += (u[:, :2] - aa[:, :2]) * (1 - math.exp(-dt / tau))
+        aa[:, 2] = u[:, 2]
+        qq += ww * dt + 0.5 * aa * dt * dt
+        ww += aa * dt
+    lag = np.array([tau, tau, 0.0])
+    h_sim, _, _ = stopping_point_barrier(qq + lag * ww + 0.5 * lag**2 * aa, ww + lag * aa, 0.4,
+                                         params.stop_brake_mps2, params.eps_m, params.stop_speed_eps_mps)
+    np.testing.assert_allclose(h_u, h_sim, atol=2e-3)
+    assert e > 0 and A.shape == (5, 3) and b.shape == (5,)
+    # robust rows are stricter by the disturbance margin
+    _, b_rob, _ = lagged_sphere_rows(q, w, a_now, u, 0.4, params.with_(robust=True), cfg, 0.15)
+    assert np.all(b_rob > b)
+
+
+def test_sphere_form_is_validated_and_mpc_default_unchanged():
+    assert BarrierParams.default().sphere_form == "braking"
+    with pytest.raises(ValueError, match="sphere_form must be one of"):
+        BarrierParams(sphere_form="round")
+    with pytest.raises(ValueError, match="stop_brake_mps2 must be a finite number > 0"):
+        BarrierParams(stop_brake_mps2=0.0)

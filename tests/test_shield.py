@@ -251,24 +251,22 @@ def test_case3_shield_never_collides_and_unshielded_does(policy):
     assert bad_free >= len(CASE3_SEEDS) // 2, f"only {bad_free} unshielded episodes collided"
 
 
-CASE1_SEEDS = range(8)
+CASE1_SEEDS = range(16)
 
 
 @pytest.mark.parametrize("policy", ["random", "push", "turning"])
-def test_case1_shield_cuts_sphere_excursions(policy):
-    """What holds today: every unshielded episode leaves the sphere; the shield cuts the
-    number of such episodes and the worst excursion (see the strict xfail below)."""
-    bad_free, worst_free = _violations("bounding", policy, False, CASE1_SEEDS, 150)
+def test_case1_shield_keeps_the_sphere(policy):
+    """Lag-aware stopping-point rows (barriers.lagged_sphere_rows): no shielded episode
+    leaves the sphere in 16 seeds x 150 steps, wind at its bound; every unshielded one does."""
+    bad_free, _ = _violations("bounding", policy, False, CASE1_SEEDS, 150)
     bad, worst = _violations("bounding", policy, True, CASE1_SEEDS, 150)
     assert bad_free == len(CASE1_SEEDS)
-    # Worst excursion: measured 0.1-0.56 m against 1.3-1.7 m unshielded (chaotic at the
-    # boundary, so the bound leaves room): at most 70 % of the unshielded one.
-    assert bad < bad_free and worst < 0.7 * worst_free, (bad, worst, bad_free, worst_free)
+    assert bad == 0, f"{bad}/{len(CASE1_SEEDS)} shielded episodes left the sphere, worst by {worst:.3f} m"
 
 
-@pytest.mark.xfail(strict=True, reason="Case I: the shield does not yet keep every episode inside "
-                   "the 0.4 m sphere against full-authority pushes with the inner loop's ~0.2 s lag "
-                   "(docs/training.md, 'Known limits')")
-def test_case1_shield_never_leaves_the_sphere():
-    bad, worst = _violations("bounding", "push", True, CASE1_SEEDS, 150)
+@pytest.mark.xfail(strict=True, reason="Case I, longer and more seeds: 40 seeds x 200 steps, random "
+                   "policy, measured 2/40 episodes leave the sphere (worst 0.05 m); the first-order "
+                   "lag model misses the attitude loop's overshoot (docs/training.md, 'Known limits')")
+def test_case1_shield_never_leaves_the_sphere_over_40_seeds():
+    bad, worst = _violations("bounding", "random", True, range(40), 200)
     assert bad == 0, f"{bad} episodes left the sphere, worst by {worst:.3f} m"

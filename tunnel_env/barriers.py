@@ -25,6 +25,17 @@ Smoothing (so that every value and gradient is finite and h keeps its sign):
 * ``|q|`` is replaced by ``sqrt(|q|^2 + eps^2)`` (>= |q|, so r - |q| is conservative)
   and the direction by ``q / sqrt(|q|^2 + eps^2)``: finite at the centre.
 
+A third form, for the shield (``BarrierParams.sphere_form = "stopping"``; MPC-CBF keeps
+the braking form), is the stopping-point barrier of the sphere::
+
+      h1s = r - |q + w |w|_v / (2 a_b)|
+
+(``|w|_v = sqrt(|w|^2 + v_eps^2)``): the point where the vehicle stops if it brakes at
+a_b against its velocity lies inside the sphere. The braking path is the straight
+segment from q to that point, and the sphere is convex, so {h1s >= 0} is viable for a
+deceleration a_b (net of the disturbance) whatever the tangential speed; h1s is in
+metres and its condition is linear, ``hdot + stop_gamma h1s >= 0``.
+
 Every function accepts leading batch dimensions.
 """
 
@@ -44,6 +55,7 @@ SURFACE_NORMALS = np.array(
     [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]
 )
 assert len(SURFACES) == SURFACE_NORMALS.shape[0]
+SPHERE_FORMS = ("braking", "stopping")
 
 
 @dataclass(frozen=True)
@@ -64,6 +76,17 @@ class BarrierParams:
     :param radius_margin_m: Case I, shrink the sphere radius by this much (>= 0).
     :param eps_m: smoothing length of the square root and of the centre direction
         (m, in (0, 0.1]; 1 mm, assumption).
+    :param sphere_form: Case I barrier, "braking" (h1 above; MPC-CBF) or "stopping"
+        (the stopping-point barrier h1s, the shield's).
+    :param stop_brake_mps2: a_b of h1s, the deceleration the vehicle is trusted to
+        deliver on top of the disturbance (m/s^2, > 0; assumption, 1.5: with the
+        wind bound 0.8 the inner loop must produce 2.3 m/s^2 in any direction, which
+        it can even while the vertical command lowers the thrust, see
+        docs/controllers.md).
+    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption).
+    :param stop_speed_eps_mps: v_eps of h1s (m/s, > 0; assumption): keeps the
+        control authority dh/dw nonzero at rest, at the price of v_eps |w| / (2 a_b)
+        of extra stopping distance.
     """
 
     gamma: float = 3.0
@@ -74,6 +97,10 @@ class BarrierParams:
     robust: bool = True
     radius_margin_m: float = 0.0
     eps_m: float = 1e-3
+    sphere_form: str = "braking"
+    stop_brake_mps2: float = 1.5
+    stop_gamma: float = 2.0
+    stop_speed_eps_mps: float = 0.05
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gamma) and self.gamma > 0):
@@ -93,6 +120,12 @@ class BarrierParams:
             raise ValueError(f"radius_margin_m must be a finite number >= 0, got {self.radius_margin_m!r}")
         if not (math.isfinite(self.eps_m) and 0 < self.eps_m <= 0.1):
             raise ValueError(f"eps_m must be in (0, 0.1] m, got {self.eps_m!r}")
+        if self.sphere_form not in SPHERE_FORMS:
+            raise ValueError(f"sphere_form must be one of {SPHERE_FORMS}, got {self.sphere_form!r}")
+        for name in ("stop_brake_mps2", "stop_gamma", "stop_speed_eps_mps"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
 
     @classmethod
     def paper(cls) -> BarrierParams:
@@ -171,6 +204,32 @@ def sphere_barrier(q, w, radius_m: float, accel_max_mps2: float, eps: float = 1e
     return h, dh_dq, dh_dw
 
 
+def stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, eps: float = 1e-3,
+                           speed_eps_mps: float = 0.05):
+    """Stopping-point barrier h1s = r - |p_s|, p_s = q + w |w|_v / (2 a_b) (smoothed).
+
+    :param q: (..., 3) position relative to the centre, p - c (m).
+    :param w: (..., 3) velocity relative to the centre's, v - v_c (m/s).
+    :param radius_m: sphere radius r > 0 (m).
+    :param brake_mps2: deceleration a_b > 0 the vehicle delivers (m/s^2).
+    :param eps: smoothing length of |p_s| (m) > 0: |p_s| -> sqrt(|p_s|^2 + eps^2).
+    :param speed_eps_mps: v_eps > 0 (m/s), |w|_v = sqrt(|w|^2 + v_eps^2).
+    :return: (h (...), dh_dq (..., 3), dh_dw (..., 3)).
+    """
+    q = np.asarray(q, dtype=float)
+    w = np.asarray(w, dtype=float)
+    sw = np.sqrt(np.sum(w * w, axis=-1) + speed_eps_mps**2)
+    k = 0.5 / brake_mps2
+    ps = q + k * sw[..., None] * w
+    nps = np.sqrt(np.sum(ps * ps, axis=-1) + eps * eps)
+    n = ps / nps[..., None]
+    h = radius_m - nps
+    # d p_s / d w = k (|w|_v I + w w^T / |w|_v), symmetric
+    wn = np.sum(w * n, axis=-1)
+    dh_dw = -k * (sw[..., None] * n + w * (wn / sw)[..., None])
+    return h, -n, dh_dw
+
+
 def surface_barrier(gap_m, vn_mps, accel_max_mps2: float, eps: float = 1e-3):
     """Keep-away-from-a-surface barrier h2 = s(gap) + vn (smoothed).
 
@@ -209,7 +268,11 @@ def barriers_from_obs(obs, layout: ObsLayout, config: TunnelFlightConfig, params
         q = -obs[..., layout["sphere_center_rel_m"]]
         w = v - obs[..., layout["sphere_vel_mps"]]
         r = config.sphere_radius_m - params.radius_margin_m
-        h, dq, dw = sphere_barrier(q, w, r, a, params.eps_m)
+        if params.sphere_form == "stopping":
+            h, dq, dw = stopping_point_barrier(q, w, r, params.stop_brake_mps2, params.eps_m,
+                                               params.stop_speed_eps_mps)
+        else:
+            h, dq, dw = sphere_barrier(q, w, r, a, params.eps_m)
         return h[..., None], dq[..., None, :], dw[..., None, :]
     gap = obs[..., layout["clearance_m"]] - config.min_clearance_m
     vn = v @ SURFACE_NORMALS.T
@@ -229,7 +292,8 @@ def relative_velocity(obs, layout: ObsLayout, config: TunnelFlightConfig):
 
 
 def cbf_rows(obs, layout: ObsLayout, config: TunnelFlightConfig, params: BarrierParams):
-    """Continuous-time condition hdot + gamma (h^z - lambda) >= 0 as rows A @ u >= b.
+    """Continuous-time condition hdot + gamma (h^z - lambda) >= 0 as rows A @ u >= b
+    (with ``sphere_form = "stopping"`` in Case I: hdot + stop_gamma h1s >= 0).
 
     hdot = dh_dp . w + dh_dv . (u + d) with w the relative velocity (the sphere's
     centre moves at constant velocity) and d the disturbance. With params.robust, the
@@ -240,7 +304,64 @@ def cbf_rows(obs, layout: ObsLayout, config: TunnelFlightConfig, params: Barrier
     """
     h, dh_dp, dh_dv = barriers_from_obs(obs, layout, config, params)
     w = relative_velocity(obs, layout, config)
-    b = -np.einsum("...mi,...i->...m", dh_dp, w) - params.gamma * (h**params.z - params.lam)
+    if params.sphere_form == "stopping" and barrier_kind(config) == "sphere":
+        relax = params.stop_gamma * h  # h1s is in metres: a linear condition
+    else:
+        relax = params.gamma * (h**params.z - params.lam)
+    b = -np.einsum("...mi,...i->...m", dh_dp, w) - relax
     if params.robust:
         b = b + np.linalg.norm(dh_dv, axis=-1) * params.disturbance(config)
     return dh_dv, b
+
+
+def lagged_sphere_rows(q, w, a_now, u_ref, radius_m: float, params: BarrierParams, config: TunnelFlightConfig,
+                       lag_s: float):
+    """Discrete-time, lag-aware Case I condition on the stopping-point barrier, as rows A u >= b.
+
+    Plant model (horizontal): the delivered acceleration a follows the command u with a
+    first-order lag, a' = (u - a) / lag_s, starting from ``a_now`` (read from the
+    attitude); vertical: a = u at once. ``H(q, w, a) = h1s(q + lag_s w + lag_s^2 a / 2,
+    w + lag_s a)`` (per axis, lag 0 vertically) is h1s after holding the present
+    acceleration for the lag, which for a braking command is conservative against the
+    first-order response. The condition over one control period T is
+
+        H(x(T; u)) >= (1 - stop_gamma T) H(x(0)) + delta
+
+    with x(T; u) affine in u and H linearised at ``u_ref``; delta = d (T + lag)^2 / 2 +
+    |dh/dw| d (T + lag) covers a disturbance of norm <= d (params.disturbance) acting
+    over the period and the lag (when params.robust).
+
+    :param q, w: (n, 3) position and velocity relative to the sphere's centre (m, m/s).
+    :param a_now: (n, 3) present delivered acceleration, m/s^2 (its z entry is ignored).
+    :param u_ref: (n, 3) linearisation point, world acceleration command (m/s^2).
+    :param radius_m: sphere radius (m).
+    :param lag_s: the horizontal lag constant (s, > 0).
+    :return: (A (n, 3), b (n,), H(x(T; u_ref)) (n,) minus delta, i.e. the row's value at u_ref).
+    """
+    q, w, a_now, u_ref = (np.asarray(x, dtype=float) for x in (q, w, a_now, u_ref))
+    T = config.control_dt_s
+    tau = np.array([lag_s, lag_s, 0.0])
+    e = np.exp(-T / lag_s)
+    # x(T) = c + D u per axis (D diagonal): exact first-order lag response.
+    cw_a = np.array([lag_s * (1 - e), lag_s * (1 - e), 0.0])
+    cw_u = T - cw_a
+    cq_a = np.array([lag_s * (T - lag_s * (1 - e))] * 2 + [0.0])
+    cq_u = 0.5 * T * T - cq_a
+    ca_a = np.array([e, e, 0.0])
+    ca_u = 1.0 - ca_a
+    a0 = a_now * np.array([1.0, 1.0, 0.0])
+    # hold the acceleration reached for the lag: q_L = q1 + tau w1 + tau^2 a1 / 2, w_L = w1 + tau a1
+    Dq = cq_u + tau * cw_u + 0.5 * tau * tau * ca_u
+    Dw = cw_u + tau * ca_u
+    cq = q + w * (T + tau) + a0 * (cq_a + tau * cw_a + 0.5 * tau * tau * ca_a)
+    cw = w + a0 * (cw_a + tau * ca_a)
+    s = params.stop_brake_mps2, params.eps_m, params.stop_speed_eps_mps
+    h1, dq, dw = stopping_point_barrier(cq + Dq * u_ref, cw + Dw * u_ref, radius_m, *s)
+    h0, _, _ = stopping_point_barrier(q + tau * w + 0.5 * tau * tau * a0, w + tau * a0, radius_m, *s)
+    A = dq * Dq + dw * Dw
+    delta = np.zeros_like(h1)
+    if params.robust:
+        d, span = params.disturbance(config), T + lag_s
+        delta = d * (0.5 * span * span + np.linalg.norm(dw, axis=-1) * span)
+    b = (1.0 - params.stop_gamma * T) * h0 + delta - h1 + np.einsum("ni,ni->n", A, u_ref)
+    return A, b, h1 - delta

@@ -60,7 +60,13 @@ import gymnasium as gym
 import numpy as np
 import piqp
 
-from tunnel_env.barriers import SURFACE_NORMALS, BarrierParams, cbf_rows
+from tunnel_env.barriers import (
+    SURFACE_NORMALS,
+    BarrierParams,
+    barrier_kind,
+    cbf_rows,
+    lagged_sphere_rows,
+)
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 
@@ -88,17 +94,28 @@ DEFAULT_LAG_S = 0.2  # measured: a horizontal step command is ~90 % realised aft
 # clipping then adds thrust (measured: Case III random policy, 32 seeds, wind at its
 # bound: 2 collisions with neither, none with both, smallest clearance 0.27 m).
 DEFAULT_RATE_WEIGHT = 1.0
+# Case I (lag-aware stopping-point rows, barriers.lagged_sphere_rows): the lag constant
+# of the first-order model and the rate weight, chosen by measurement (wind at its
+# bound, 16 seeds x 150 steps, random / push / turning push; docs/training.md): lag
+# 0.2 s (the step response's asymptotic lag) gave 4, 0, 5 violating episodes, 0.15 s
+# gave 0, 0, 2; rate weight 1, 3, 5 at 0.15 s: (0, 0, 2), (1, 0, 0), (0, 0, 0). The
+# heavier rate weight stops the 10 Hz bang-bang that overshoots the attitude loop.
+CASE1_LAG_S = 0.15
+CASE1_RATE_WEIGHT = 5.0
+# Case I: re-linearisations of the lag-aware row after the first solve (assumption).
+RELINEARISE = 2
 
 
 def shield_params() -> BarrierParams:
-    """The shield's barrier preset: ``BarrierParams.default()`` with eps_m = 0.1 m.
+    """The shield's barrier preset: ``BarrierParams.default()`` with eps_m = 0.1 m and, in
+    Case I, the stopping-point barrier (``sphere_form = "stopping"``, lag-aware rows).
 
     Why: with the default eps_m = 1 mm the sphere barrier's direction q/|q| flips at the
     centre and its rows there ask for tens of m/s^2 in arbitrary directions, which the
     shield then applies; 0.1 m smooths it (and makes the braking term conservative by
     at most sqrt(2 a_max eps)). Measured in tests/test_shield.py and docs/training.md.
     """
-    return BarrierParams.default().with_(eps_m=0.1)
+    return BarrierParams.default().with_(eps_m=0.1, sphere_form="stopping")
 
 
 def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s: np.ndarray,
@@ -126,14 +143,7 @@ def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s:
     t = np.asarray(horizons_s, dtype=float)
     out = np.empty((obs.shape[0], t.size, obs.shape[1]))
     out[:] = obs[:, None, :]
-    euler = obs[:, layout["euler_rad"]]
-    (cr, cp, cy), (sr, sp, sy) = np.cos(euler).T, np.sin(euler).T
-    # Body z axis in the world frame (ZYX Euler angles): thrust direction.
-    zz = np.maximum(cp * cr, 0.2)
-    lift = (config.gravity_mps2 + obs[:, layout["last_action"].start + 2] * config.accel_limit_z_mps2) / zz
-    acc = np.zeros((obs.shape[0], 1, 3))
-    acc[:, 0, 0] = lift * (cy * sp * cr + sy * sr)
-    acc[:, 0, 1] = lift * (sy * sp * cr - cy * sr)
+    acc = attitude_accel(obs, layout, config)[:, None, :]
     t = t[None, :, None]  # (1, K, 1)
     ta = np.minimum(t, lag_s)  # time under the present acceleration
     dp = obs[:, None, layout["vel_mps"]] * t + acc * (ta * (t - 0.5 * ta))  # (n, K, 3)
@@ -142,6 +152,25 @@ def predict_obs(obs: np.ndarray, layout, config: TunnelFlightConfig, horizons_s:
     out[..., layout["clearance_m"]] += dp @ SURFACE_NORMALS.T
     out[..., layout["sphere_center_rel_m"]] += obs[:, None, layout["sphere_vel_mps"]] * t - dp
     return out
+
+
+def attitude_accel(obs: np.ndarray, layout, config: TunnelFlightConfig) -> np.ndarray:
+    """Horizontal world acceleration the present attitude produces (z entry 0).
+
+    Thrust along body z (ZYX Euler angles), its vertical part balancing gravity plus the
+    last vertical command (that command acts within a physics step or two).
+
+    :param obs: (n, obs_dim) observations.
+    :return: (n, 3) m/s^2.
+    """
+    euler = obs[:, layout["euler_rad"]]
+    (cr, cp, cy), (sr, sp, sy) = np.cos(euler).T, np.sin(euler).T
+    zz = np.maximum(cp * cr, 0.2)
+    lift = (config.gravity_mps2 + obs[:, layout["last_action"].start + 2] * config.accel_limit_z_mps2) / zz
+    acc = np.zeros((obs.shape[0], 3))
+    acc[:, 0] = lift * (cy * sp * cr + sy * sr)
+    acc[:, 1] = lift * (sy * sp * cr - cy * sr)
+    return acc
 
 
 class ShieldQP:
@@ -258,8 +287,8 @@ class ShieldCore:
 
     def __init__(self, config: TunnelFlightConfig, layout: ObsLayout, params: BarrierParams,
                  penalty: float, horizons_s=DEFAULT_HORIZONS_S,
-                 surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float = DEFAULT_LAG_S,
-                 rate_weight: float = DEFAULT_RATE_WEIGHT, hold_yaw: bool = True) -> None:
+                 surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float | None = None,
+                 rate_weight: float | None = None, hold_yaw: bool = True) -> None:
         h = np.asarray(horizons_s, dtype=float)
         if h.ndim != 1 or h.size < 1 or h.size > 10 or not np.all(np.isfinite(h)) or np.any(h < 0) or np.any(h > 2.0):
             raise ValueError(f"horizons_s must be 1 to 10 look-ahead times in [0, 2] s, got {horizons_s!r}")
@@ -276,6 +305,11 @@ class ShieldCore:
         # on top of the task's (the envelope moves with attitude faster than the rows see).
         self.config = dataclasses.replace(config, min_clearance_m=config.min_clearance_m + surface_margin_m)
         self.horizons_s = h
+        case1 = barrier_kind(config) == "sphere" and params.sphere_form == "stopping"
+        if lag_s is None:
+            lag_s = CASE1_LAG_S if case1 else DEFAULT_LAG_S
+        if rate_weight is None:
+            rate_weight = CASE1_RATE_WEIGHT if case1 else DEFAULT_RATE_WEIGHT
         if not (isinstance(lag_s, (int, float)) and math.isfinite(lag_s) and 0 <= lag_s <= 1.0):
             raise ValueError(f"lag_s must be in [0, 1] s, got {lag_s!r}")
         self.lag_s = float(lag_s)
@@ -293,6 +327,9 @@ class ShieldCore:
         self.qp = ShieldQP(self.scale[:3])
         # Slice lookups cached once: ObsLayout rebuilds its dict on every [] (~1.7 us each).
         self.fast_layout = _CachedLayout(layout)
+        self.lag_rows = case1
+        if case1 and self.lag_s <= 0:
+            raise ValueError(f"lag_s must be in (0, 1] s for the Case I lag-aware rows, got {lag_s!r}")
 
     def filter(self, obs: np.ndarray, action: np.ndarray):
         """Shielded actions for a batch.
@@ -307,10 +344,14 @@ class ShieldCore:
             raise ValueError(f"action has NaN or inf at entries {np.argwhere(bad).tolist()}: {action}")
         a0 = np.clip(action.astype(np.float64), -1.0, 1.0)
         n = action.shape[0]
-        pred = predict_obs(obs.reshape(n, -1), self.fast_layout, self.config, self.horizons_s, self.lag_s)
-        A, b = cbf_rows(pred, self.fast_layout, self.config, self.params)  # (n, K, m, 3), (n, K, m)
-        A = A.reshape(n, -1, 3)
-        b = b.reshape(n, -1)
+        obs = np.asarray(obs, dtype=float).reshape(n, -1)
+        if self.lag_rows:
+            A, b = self._lag_rows(obs, a0[:, :3] * self.scale[:3])
+        else:
+            pred = predict_obs(obs, self.fast_layout, self.config, self.horizons_s, self.lag_s)
+            A, b = cbf_rows(pred, self.fast_layout, self.config, self.params)  # (n, K, m, 3), (n, K, m)
+            A = A.reshape(n, -1, 3)
+            b = b.reshape(n, -1)
         lhs = np.einsum("nmi,ni->nm", A, a0[:, :3] * self.scale[:3])
         violated = (lhs < b - ROW_TOL).any(axis=1)
         applied = action.astype(np.float32, copy=True)
@@ -320,6 +361,13 @@ class ShieldCore:
         for i in np.flatnonzero(violated):
             a_prev = obs[i, self.fast_layout["last_action"]][:3].astype(float)
             a_xyz, s, ok = self.qp.solve(a0[i, :3], A[i], b[i], a_prev, self.rate_weight)
+            for _ in range(RELINEARISE if self.lag_rows else 0):
+                # The Case I row is linearised at the agent's action: re-linearise at the
+                # answer and solve again while the exact (nonlinear) condition misses.
+                Ai, bi = self._lag_rows(obs[i:i + 1], (a_xyz * self.scale[:3])[None])
+                if Ai[0, 0] @ (a_xyz * self.scale[:3]) >= bi[0, 0] - ROW_TOL:
+                    break
+                a_xyz, s, ok = self.qp.solve(a0[i, :3], Ai[0], bi[0], a_prev, self.rate_weight)
             new = a0[i].copy()
             new[:3] = a_xyz
             if self.hold_yaw:
@@ -329,6 +377,17 @@ class ShieldCore:
             feasible[i] = ok and s <= SLACK_TOL
             slack[i] = s
         return applied, violated, correction, feasible, slack
+
+
+    def _lag_rows(self, obs: np.ndarray, u_ref: np.ndarray):
+        """Case I rows (n, 1, 3), (n, 1): barriers.lagged_sphere_rows at these observations."""
+        L = self.fast_layout
+        q = -obs[:, L["sphere_center_rel_m"]]
+        w = obs[:, L["vel_mps"]] - obs[:, L["sphere_vel_mps"]]
+        r = self.config.sphere_radius_m - self.params.radius_margin_m
+        A, b, _ = lagged_sphere_rows(q, w, attitude_accel(obs, L, self.config), u_ref, r, self.params,
+                                     self.config, self.lag_s)
+        return A[:, None, :], b[:, None]
 
 
 class _CachedLayout:
@@ -360,7 +419,7 @@ class CBFShield(gym.Wrapper):
 
     def __init__(self, env: gym.Env, params: BarrierParams | None = None, penalty: float = 0.0,
                  horizons_s=DEFAULT_HORIZONS_S, surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M,
-                 lag_s: float = DEFAULT_LAG_S, rate_weight: float = DEFAULT_RATE_WEIGHT,
+                 lag_s: float | None = None, rate_weight: float | None = None,
                  hold_yaw: bool = True):
         super().__init__(env)
         base = env.unwrapped
@@ -415,8 +474,8 @@ class CBFShieldVector(gym.vector.VectorWrapper):
 
     def __init__(self, env: gym.vector.VectorEnv, params: BarrierParams | None = None,
                  penalty: float = 0.0, horizons_s=DEFAULT_HORIZONS_S,
-                 surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float = DEFAULT_LAG_S,
-                 rate_weight: float = DEFAULT_RATE_WEIGHT, hold_yaw: bool = True):
+                 surface_margin_m: float = DEFAULT_SURFACE_MARGIN_M, lag_s: float | None = None,
+                 rate_weight: float | None = None, hold_yaw: bool = True):
         super().__init__(env)
         base = env.unwrapped
         config = getattr(base, "config", None)
