@@ -105,6 +105,12 @@ class MPCPolicy:
         except Exception as exc:  # a solver crash must not end the episode: fall back
             U, info = U_lin, {"status": f"error: {exc!r}", "ok": False, "iterations": 0,
                               "max_slack": np.inf}
+        if (info["ok"] and self.controller == "mpc_hc" and self.params.hc_slack_is_infeasible
+                and info["max_slack"] > self.params.row_tol):
+            # the paper's hard constraint cannot be met: an infeasible solve (DESIGN §7), as on
+            # the SLSQP path, not a least-violating plan (those ended in the walls, see
+            # docs/controllers.md "MPC-HC in Case I")
+            info = {**info, "ok": False, "status": f"infeasible (needs slack {info['max_slack']:.3g})"}
         if not info["ok"]:
             if shifted_plan_is_safe(pr, U_lin):
                 U, fallback = U_lin, "shifted"

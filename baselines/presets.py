@@ -40,6 +40,17 @@ class MPCParams:
         below ~1e-8 x multiplier when the rows can be met (1e-6, DAQP's default, left 1e-5).
     :param sqp_iters: QP path: number of SQP iterations per control step (1 = real-time iteration).
     :param sqp_damping: step length in (0, 1] of SQP iterations after the first.
+    :param ball_sqp_iters: QP path, MPC-HC in Case I: at least this many SQP iterations
+        (>= 1). The tangent plane of the ball ||q|| <= r is an outer relaxation of it, so a
+        single linearisation (real-time iteration) let plans that needed no slack leave the
+        ball by up to 0.42 m (measured, Case I seed 0); iterated, the plan meets the ball
+        itself. 20 damped iterations: the first value tried, see docs/controllers.md.
+    :param hc_slack_is_infeasible: MPC-HC (QP path): a plan that needs slack beyond row_tol
+        means the hard constraint cannot be met, i.e. an infeasible solve, which goes to
+        the fallback (DESIGN §7) as it does on the SLSQP path. False applies the
+        least-violating plan instead (the earlier behaviour; it ended in a wall on 20/20
+        Case I seeds, docs/controllers.md). MPC-CBF always applies the least-violating plan
+        (its rows are built to steer back from h < 0).
     :param slsqp_maxiter: SLSQP iteration limit.
     :param slsqp_ftol: SLSQP tolerance on the objective (SciPy default 1e-6).
     :param row_tol: a safety row counts as violated below -row_tol (fallback checks, slack reports).
@@ -61,6 +72,8 @@ class MPCParams:
     daqp_rho_soft: float = 1e-8
     sqp_iters: int = 1
     sqp_damping: float = 0.5
+    ball_sqp_iters: int = 20
+    hc_slack_is_infeasible: bool = True
     slsqp_maxiter: int = 200
     slsqp_ftol: float = 1e-6
     row_tol: float = 1e-4
@@ -80,7 +93,9 @@ class MPCParams:
             raise ValueError("w_vel, w_vel_terminal and w_input cannot all be 0 (cost not strictly convex)")
         if self.w_yaw_rate + self.w_input <= 0:
             raise ValueError("w_yaw_rate and w_input cannot both be 0 (yaw cost not strictly convex)")
-        for name in ("sqp_iters", "slsqp_maxiter"):
+        if not isinstance(self.hc_slack_is_infeasible, bool):
+            raise ValueError(f"hc_slack_is_infeasible must be a bool, got {self.hc_slack_is_infeasible!r}")
+        for name in ("sqp_iters", "ball_sqp_iters", "slsqp_maxiter"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")

@@ -198,7 +198,12 @@ class QPSolver:
             return U, {"status": "yaw qp failed", "ok": False, "iterations": iters, "max_slack": 0.0,
                        "solve_time_s": time.perf_counter() - t0}
         U[nu:] = u_yaw
-        for it in range(pr.params.sqp_iters):
+        n_iters = pr.params.sqp_iters
+        if pr.controller == "mpc_hc" and pr.kind == "sphere":
+            # the ball's tangent plane is an outer relaxation: iterate until the plan meets
+            # the ball itself (see MPCParams.ball_sqp_iters)
+            n_iters = max(n_iters, pr.params.ball_sqp_iters)
+        for it in range(n_iters):
             self.c[:nu] = pr.f[:nu]
             if self.m:
                 cval, J = pr.rows(U)

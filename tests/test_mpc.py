@@ -161,6 +161,46 @@ def test_qp_and_slsqp_agree_case_iii_surfaces():
         assert np.sum(np.abs(pol.problem.rows(Uq)[0]) < 1e-5) >= 1
 
 
+def _hc_obs(q, w, r):
+    x0 = _state(CENTER + np.array(q), CVEL + np.array(w))
+    ts = DT * np.arange(CFG_I.lookahead_steps + 1)
+    ref = CENTER + np.array(r) + CVEL * ts[:, None]
+    return make_obs(CFG_I, ObsLayout(CFG_I.lookahead_steps), x0, ref, CENTER, CVEL).astype(float)
+
+
+def test_mpc_hc_plan_meets_the_ball_not_only_its_tangent_plane():
+    """The tangent plane of ||q|| <= r is an outer relaxation: one linearisation (about the
+    zero plan here) returns a plan that needs no slack yet leaves the ball by 0.27 m. The
+    default iterates (ball_sqp_iters) until the plan meets the ball itself."""
+    obs = _hc_obs((0.3, 0.0, 0.0), (0.0, 0.8, 0.3), (0.6, 0.6, 0.6))
+    one = make_policy("mpc_hc", CFG_I, ball_sqp_iters=1)
+    U1, d1 = one.solve(obs, np.zeros(one.problem.nu))
+    assert d1["max_slack"] < 1e-6 and one.problem.rows(U1)[0].min() < -0.2
+    pol = make_policy("mpc_hc", CFG_I)
+    U, d = pol.solve(obs, np.zeros(pol.problem.nu))
+    assert d["fallback"] is None and d["max_slack"] < 1e-6
+    assert pol.problem.rows(U)[0].min() > -1e-4
+
+
+def test_mpc_hc_that_cannot_meet_its_hard_constraint_falls_back():
+    """Outside the sphere and moving further out, r - ||q_1|| >= 0 cannot be met: an
+    infeasible solve of the hard-constrained problem, so the fallback (brake toward the
+    centre), not the least-violating plan (still available with hc_slack_is_infeasible=False)."""
+    obs = _hc_obs((0.5, 0.0, 0.0), (1.5, 0.0, 0.0), (0.9, 0.0, 0.0))
+    pol = make_policy("mpc_hc", CFG_I)
+    a, _ = pol.predict(obs)
+    d = pol.last_diagnostics
+    assert d["status"].startswith("infeasible") and d["fallback"] == "brake" and d["max_slack"] > 0.1
+    assert a[0] == pytest.approx(-1.0)  # full deceleration toward the centre
+    soft = make_policy("mpc_hc", CFG_I, hc_slack_is_infeasible=False)
+    soft.predict(obs)
+    assert soft.last_diagnostics["fallback"] is None and soft.last_diagnostics["max_slack"] > 0.1
+    with pytest.raises(ValueError, match="hc_slack_is_infeasible"):
+        make_policy("mpc_hc", CFG_I, hc_slack_is_infeasible=1)
+    with pytest.raises(ValueError, match="ball_sqp_iters"):
+        make_policy("mpc_hc", CFG_I, ball_sqp_iters=0)
+
+
 def test_horizon_longer_than_lookahead_and_bad_names_fail_at_construction():
     cfg = TunnelFlightConfig(lookahead_steps=10)
     with pytest.raises(ValueError, match="lookahead_steps"):

@@ -12,9 +12,9 @@ from baselines import make_policy
 SEEDS = range(20)
 
 
-def _episode(task: str, name: str, seed: int, steps: int, **env_kw):
+def _episode(task: str, name: str, seed: int, steps: int, policy_kw: dict | None = None, **env_kw):
     env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **env_kw)
-    pol = make_policy(name, env.unwrapped.config)
+    pol = make_policy(name, env.unwrapped.config, **(policy_kw or {}))
     obs, _ = env.reset(seed=seed)
     outside, collided, min_clear, max_exc = 0, False, np.inf, -np.inf
     for _ in range(steps):
@@ -44,6 +44,20 @@ def test_case_i_mpc_cbf_never_leaves_the_sphere_and_naive_mpc_does():
     assert not any(r["collided"] for r in cbf)
     naive_left = sum(r["outside"] > 0 for r in naive)
     assert naive_left == len(SEEDS), f"Naive MPC left the sphere in {naive_left}/{len(SEEDS)} seeds"
+
+
+def test_case_i_mpc_hc_leaves_the_sphere_but_never_hits_a_wall():
+    """MPC-HC (position-only hard constraint) leaves the sphere in every seed, as the
+    paper says, but no longer ends in a wall. Before the fix (least-violating plan applied
+    when the hard constraint could not be met, one tangent-plane linearisation of the
+    ball) it hit a wall in 20/20 seeds within 19-164 steps; see docs/controllers.md."""
+    hc = [_episode("bounding", "mpc_hc", s, 300, randomize=True) for s in range(10)]
+    assert sum(r["collided"] for r in hc) == 0, [r["max_exc"] for r in hc]
+    assert all(r["outside"] > 0 for r in hc)
+    assert all(r["fallbacks"] > 0 for r in hc)  # the infeasible steps are flown on the fallback
+    old = {"hc_slack_is_infeasible": False, "ball_sqp_iters": 1}
+    before = [_episode("bounding", "mpc_hc", s, 300, policy_kw=old, randomize=True) for s in range(5)]
+    assert sum(r["collided"] for r in before) == 5
 
 
 def test_case_iii_mpc_cbf_never_collides_near_the_ground_and_the_wall():
