@@ -1,14 +1,16 @@
 """Safety counts of the CBF shield, and its per-step cost split by solver use.
 
     python bench/shield_step.py                  # counts table (markdown) + timings
-    python bench/shield_step.py --seeds 24 --steps 300
+    python bench/shield_step.py --seeds 40 --steps 200
 
 Counts: for Case I (bounding: leaving the sphere) and Case III (proximity: collision),
 three policies (uniform random; a constant full push: a random direction in Case I,
 one of eight walls/ground/ceiling/corner directions in Case III; a push that turns
 every 2 s), wind at its bound (wind_std_mps2 = 50 saturates at wind_max_mps2), with
-and without the shield; the same seeds for both. Timing: PIQP set up per call (what
-the shield does) against one solver updated in place, on the QPs the shield met.
+and without the shield; the same seeds for both. Timing: the shield's whole cost per step
+(``ShieldCore.filter`` on the observations and actions met in the runs above: rows,
+check, QP when it intervenes), median and 95th percentile, split by whether it
+intervened; and PIQP set up per call against one solver updated in place.
 """
 
 from __future__ import annotations
@@ -25,14 +27,14 @@ from tunnel_env.shield import CBFShield
 PUSHES = [(0, 0, -1), (0, 0, 1), (0, -1, 0), (0, 1, 0), (0, -1, -1), (0, 1, 1), (0, 1, -1), (0, -1, 1)]
 
 
-def run(task: str, policy: str, shielded: bool, seeds: range, steps: int) -> dict:
+def run(task: str, policy: str, shielded: bool, seeds: range, steps: int, record: list | None = None) -> dict:
     bad, worst, interventions, infeasible, n = 0, -np.inf, 0, 0, 0
     for seed in seeds:
         env = gym.make("TunnelFlight-v0", task=task, wind_std_mps2=50.0)
         if shielded:
             env = CBFShield(env)
         env.action_space.seed(seed)
-        env.reset(seed=seed)
+        obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng(seed + 99)
         if task == "proximity":
             d = np.array(PUSHES[seed % len(PUSHES)], float)
@@ -48,7 +50,9 @@ def run(task: str, policy: str, shielded: bool, seeds: range, steps: int) -> dic
                     d = rng.normal(size=3)
                     d /= np.abs(d).max()
                 a = np.r_[d, 0.0].astype(np.float32)
-            _, _, term, trunc, info = env.step(a)
+            if record is not None and shielded:
+                record.append((env.core, obs, a))
+            obs, _, term, trunc, info = env.step(a)
             n += 1
             interventions += int(info.get("shield_intervened", False))
             infeasible += int(not info.get("shield_feasible", True))
@@ -63,6 +67,26 @@ def run(task: str, policy: str, shielded: bool, seeds: range, steps: int) -> dic
         bad += violated
     return {"bad": bad, "episodes": len(seeds), "worst": worst, "steps": n,
             "interventions": interventions, "infeasible": infeasible}
+
+
+def filter_timing(record: list, repeats: int = 3) -> dict:
+    """Median and 95th percentile (us) of one ShieldCore.filter call per step, by intervention."""
+    out: dict[bool, list[float]] = {False: [], True: []}
+    for core, obs, a in record:
+        o, act = obs[None], np.asarray(a)[None]
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            _, hit, *_ = core.filter(o, act)
+            best = min(best, time.perf_counter() - t0)
+        out[bool(hit[0])].append(best * 1e6)
+    res = {}
+    for hit, ts in out.items():
+        if ts:
+            res[hit] = (float(np.median(ts)), float(np.percentile(ts, 95)), len(ts))
+    allts = out[False] + out[True]
+    res["all"] = (float(np.median(allts)), float(np.percentile(allts, 95)), len(allts))
+    return res
 
 
 def solver_timing(n: int = 2000) -> tuple[float, float]:
@@ -96,21 +120,26 @@ def solver_timing(n: int = 2000) -> tuple[float, float]:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=0, help="seeds per cell (0: 8 for Case I, 24 for Case III)")
+    p.add_argument("--seeds", type=int, default=0, help="seeds per cell (0: 16 for Case I, 24 for Case III)")
     p.add_argument("--steps", type=int, default=0, help="steps per episode (0: 150 Case I, 300 Case III)")
     args = p.parse_args(argv)
     print("| task | policy | unshielded: violating episodes | worst | shielded: violating episodes | worst "
           "| interventions | infeasible steps |")
     print("|---|---|---|---|---|---|---|---|")
-    for task, seeds, steps, what in (("bounding", 8, 150, "excursion m"), ("proximity", 24, 300, "-clearance m")):
+    records: dict[str, list] = {}
+    for task, seeds, steps, what in (("bounding", 16, 150, "excursion m"), ("proximity", 24, 300, "-clearance m")):
         seeds = range(args.seeds or seeds)
         steps = args.steps or steps
         for policy in ("random", "push", "turning"):
             free = run(task, policy, False, seeds, steps)
-            sh = run(task, policy, True, seeds, steps)
+            sh = run(task, policy, True, seeds, steps, records.setdefault(task, []))
             print(f"| {task} | {policy} | {free['bad']}/{free['episodes']} | {free['worst']:.3f} ({what}) | "
                   f"{sh['bad']}/{sh['episodes']} | {sh['worst']:.3f} | {sh['interventions']}/{sh['steps']} | "
                   f"{sh['infeasible']}/{sh['steps']} |", flush=True)
+    for task, rec in records.items():
+        for key, (med, p95, count) in filter_timing(rec).items():
+            label = {True: "intervened", False: "passed", "all": "all steps"}[key]
+            print(f"shield cost per step, {task}, {label}: median {med:.1f} us, p95 {p95:.1f} us ({count} steps)")
     fresh, upd = solver_timing()
     print(f"PIQP median per solve: fresh setup {fresh:.1f} us, update in place {upd:.1f} us")
 

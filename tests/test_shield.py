@@ -168,9 +168,10 @@ def test_prediction_at_zero_horizon_is_the_present():
 
 
 # ---- batched = single ---------------------------------------------------------------------
-def test_vector_shield_equals_single_shields():
+@pytest.mark.parametrize("task", ["proximity", "bounding"])
+def test_vector_shield_equals_single_shields(task):
     n, steps = 3, 60
-    kw = {"task": "proximity", **WIND_AT_BOUND}
+    kw = {"task": task, **WIND_AT_BOUND}
     venv = CBFShieldVector(gym.make_vec("TunnelFlight-v0", num_envs=n,
                                         vectorization_mode="vector_entry_point", **kw))
     singles = [CBFShield(gym.make("TunnelFlight-v0", **kw)) for _ in range(n)]

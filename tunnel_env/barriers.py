@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
@@ -204,6 +205,27 @@ def sphere_barrier(q, w, radius_m: float, accel_max_mps2: float, eps: float = 1e
     return h, dh_dq, dh_dw
 
 
+@njit(cache=True)
+def _stopping_point_one(q0, q1, q2, w0, w1, w2, r, ab, eps, veps):
+    """h1s and its gradients for one state (the one coding of the formula)."""
+    sw = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2 + veps * veps)
+    k = 0.5 / ab
+    p0, p1, p2 = q0 + k * sw * w0, q1 + k * sw * w1, q2 + k * sw * w2
+    npn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2 + eps * eps)
+    n0, n1, n2 = p0 / npn, p1 / npn, p2 / npn
+    wn = (w0 * n0 + w1 * n1 + w2 * n2) / sw
+    # d p_s / d w = k (|w|_v I + w w^T / |w|_v), symmetric
+    return (r - npn, -n0, -n1, -n2,
+            -k * (sw * n0 + w0 * wn), -k * (sw * n1 + w1 * wn), -k * (sw * n2 + w2 * wn))
+
+
+@njit(cache=True)
+def _stopping_point_batch(Q, W, r, ab, eps, veps, H, DQ, DW):
+    for i in range(Q.shape[0]):
+        H[i], DQ[i, 0], DQ[i, 1], DQ[i, 2], DW[i, 0], DW[i, 1], DW[i, 2] = _stopping_point_one(
+            Q[i, 0], Q[i, 1], Q[i, 2], W[i, 0], W[i, 1], W[i, 2], r, ab, eps, veps)
+
+
 def stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, eps: float = 1e-3,
                            speed_eps_mps: float = 0.05):
     """Stopping-point barrier h1s = r - |p_s|, p_s = q + w |w|_v / (2 a_b) (smoothed).
@@ -216,18 +238,13 @@ def stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, eps: float 
     :param speed_eps_mps: v_eps > 0 (m/s), |w|_v = sqrt(|w|^2 + v_eps^2).
     :return: (h (...), dh_dq (..., 3), dh_dw (..., 3)).
     """
-    q = np.asarray(q, dtype=float)
-    w = np.asarray(w, dtype=float)
-    sw = np.sqrt(np.sum(w * w, axis=-1) + speed_eps_mps**2)
-    k = 0.5 / brake_mps2
-    ps = q + k * sw[..., None] * w
-    nps = np.sqrt(np.sum(ps * ps, axis=-1) + eps * eps)
-    n = ps / nps[..., None]
-    h = radius_m - nps
-    # d p_s / d w = k (|w|_v I + w w^T / |w|_v), symmetric
-    wn = np.sum(w * n, axis=-1)
-    dh_dw = -k * (sw[..., None] * n + w * (wn / sw)[..., None])
-    return h, -n, dh_dw
+    q, w = np.broadcast_arrays(np.asarray(q, dtype=float), np.asarray(w, dtype=float))
+    shape = q.shape[:-1]
+    Q = np.array(q.reshape(-1, 3), order="C")  # copies: broadcast views are read-only
+    W = np.array(w.reshape(-1, 3), order="C")
+    H, DQ, DW = np.empty(Q.shape[0]), np.empty_like(Q), np.empty_like(Q)
+    _stopping_point_batch(Q, W, float(radius_m), float(brake_mps2), float(eps), float(speed_eps_mps), H, DQ, DW)
+    return H.reshape(shape), DQ.reshape(shape + (3,)), DW.reshape(shape + (3,))
 
 
 def surface_barrier(gap_m, vn_mps, accel_max_mps2: float, eps: float = 1e-3):
@@ -338,30 +355,56 @@ def lagged_sphere_rows(q, w, a_now, u_ref, radius_m: float, params: BarrierParam
     :param lag_s: the horizontal lag constant (s, > 0).
     :return: (A (n, 3), b (n,), H(x(T; u_ref)) (n,) minus delta, i.e. the row's value at u_ref).
     """
-    q, w, a_now, u_ref = (np.asarray(x, dtype=float) for x in (q, w, a_now, u_ref))
-    T = config.control_dt_s
-    tau = np.array([lag_s, lag_s, 0.0])
-    e = np.exp(-T / lag_s)
-    # x(T) = c + D u per axis (D diagonal): exact first-order lag response.
-    cw_a = np.array([lag_s * (1 - e), lag_s * (1 - e), 0.0])
+    q, w, a_now, u_ref = (np.ascontiguousarray(x, dtype=float).reshape(-1, 3) for x in (q, w, a_now, u_ref))
+    n = q.shape[0]
+    A, b, value = np.empty((n, 3)), np.empty(n), np.empty(n)
+    d = params.disturbance(config) if params.robust else 0.0
+    _lagged_rows_batch(q, w, a_now, u_ref, float(radius_m), params.stop_brake_mps2, params.eps_m,
+                       params.stop_speed_eps_mps, params.stop_gamma, config.control_dt_s, float(lag_s), d,
+                       A, b, value)
+    return A, b, value
+
+
+@njit(cache=True)
+def _lagged_rows_batch(Q, W, ACC, U, r, ab, eps, veps, gamma, T, lag, d, A, b, value):
+    """lagged_sphere_rows for each row i (compiled: the shield calls it every step)."""
+    e = math.exp(-T / lag)
+    # x(T) = c + D u per axis: exact first-order lag response (x, y); z: a = u at once.
+    cw_a = lag * (1.0 - e)
     cw_u = T - cw_a
-    cq_a = np.array([lag_s * (T - lag_s * (1 - e))] * 2 + [0.0])
+    cq_a = lag * (T - lag * (1.0 - e))
     cq_u = 0.5 * T * T - cq_a
-    ca_a = np.array([e, e, 0.0])
-    ca_u = 1.0 - ca_a
-    a0 = a_now * np.array([1.0, 1.0, 0.0])
-    # hold the acceleration reached for the lag: q_L = q1 + tau w1 + tau^2 a1 / 2, w_L = w1 + tau a1
-    Dq = cq_u + tau * cw_u + 0.5 * tau * tau * ca_u
-    Dw = cw_u + tau * ca_u
-    cq = q + w * (T + tau) + a0 * (cq_a + tau * cw_a + 0.5 * tau * tau * ca_a)
-    cw = w + a0 * (cw_a + tau * ca_a)
-    s = params.stop_brake_mps2, params.eps_m, params.stop_speed_eps_mps
-    h1, dq, dw = stopping_point_barrier(cq + Dq * u_ref, cw + Dw * u_ref, radius_m, *s)
-    h0, _, _ = stopping_point_barrier(q + tau * w + 0.5 * tau * tau * a0, w + tau * a0, radius_m, *s)
-    A = dq * Dq + dw * Dw
-    delta = np.zeros_like(h1)
-    if params.robust:
-        d, span = params.disturbance(config), T + lag_s
-        delta = d * (0.5 * span * span + np.linalg.norm(dw, axis=-1) * span)
-    b = (1.0 - params.stop_gamma * T) * h0 + delta - h1 + np.einsum("ni,ni->n", A, u_ref)
-    return A, b, h1 - delta
+    ca_a = e
+    ca_u = 1.0 - e
+    # then hold the acceleration reached for the lag: q_L = q1 + lag w1 + lag^2 a1 / 2, w_L = w1 + lag a1
+    dq_h = cq_u + lag * cw_u + 0.5 * lag * lag * ca_u
+    dw_h = cw_u + lag * ca_u
+    kq_h = cq_a + lag * cw_a + 0.5 * lag * lag * ca_a
+    kw_h = cw_a + lag * ca_a
+    Dq = np.array([dq_h, dq_h, 0.5 * T * T])
+    Dw = np.array([dw_h, dw_h, T])
+    span = T + lag
+    for i in range(Q.shape[0]):
+        q1 = np.empty(3)
+        w1 = np.empty(3)
+        q0 = np.empty(3)
+        w0 = np.empty(3)
+        for j in range(3):
+            tau = lag if j < 2 else 0.0
+            a0 = ACC[i, j] if j < 2 else 0.0
+            kq = kq_h if j < 2 else 0.0
+            kw = kw_h if j < 2 else 0.0
+            q1[j] = Q[i, j] + W[i, j] * (T + tau) + a0 * kq + Dq[j] * U[i, j]
+            w1[j] = W[i, j] + a0 * kw + Dw[j] * U[i, j]
+            q0[j] = Q[i, j] + tau * W[i, j] + 0.5 * tau * tau * a0
+            w0[j] = W[i, j] + tau * a0
+        h1, g0, g1, g2, v0, v1, v2 = _stopping_point_one(q1[0], q1[1], q1[2], w1[0], w1[1], w1[2],
+                                                          r, ab, eps, veps)
+        h0 = _stopping_point_one(q0[0], q0[1], q0[2], w0[0], w0[1], w0[2], r, ab, eps, veps)[0]
+        A[i, 0] = g0 * Dq[0] + v0 * Dw[0]
+        A[i, 1] = g1 * Dq[1] + v1 * Dw[1]
+        A[i, 2] = g2 * Dq[2] + v2 * Dw[2]
+        delta = d * (0.5 * span * span + math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) * span)
+        b[i] = ((1.0 - gamma * T) * h0 + delta - h1
+                + A[i, 0] * U[i, 0] + A[i, 1] * U[i, 1] + A[i, 2] * U[i, 2])
+        value[i] = h1 - delta

@@ -346,7 +346,8 @@ class ShieldCore:
         n = action.shape[0]
         obs = np.asarray(obs, dtype=float).reshape(n, -1)
         if self.lag_rows:
-            A, b = self._lag_rows(obs, a0[:, :3] * self.scale[:3])
+            lag_state = self._lag_state(obs)
+            A, b = self._lag_rows(lag_state, a0[:, :3] * self.scale[:3])
         else:
             pred = predict_obs(obs, self.fast_layout, self.config, self.horizons_s, self.lag_s)
             A, b = cbf_rows(pred, self.fast_layout, self.config, self.params)  # (n, K, m, 3), (n, K, m)
@@ -364,7 +365,7 @@ class ShieldCore:
             for _ in range(RELINEARISE if self.lag_rows else 0):
                 # The Case I row is linearised at the agent's action: re-linearise at the
                 # answer and solve again while the exact (nonlinear) condition misses.
-                Ai, bi = self._lag_rows(obs[i:i + 1], (a_xyz * self.scale[:3])[None])
+                Ai, bi = self._lag_rows([x[i:i + 1] for x in lag_state], (a_xyz * self.scale[:3])[None])
                 if Ai[0, 0] @ (a_xyz * self.scale[:3]) >= bi[0, 0] - ROW_TOL:
                     break
                 a_xyz, s, ok = self.qp.solve(a0[i, :3], Ai[0], bi[0], a_prev, self.rate_weight)
@@ -379,14 +380,17 @@ class ShieldCore:
         return applied, violated, correction, feasible, slack
 
 
-    def _lag_rows(self, obs: np.ndarray, u_ref: np.ndarray):
-        """Case I rows (n, 1, 3), (n, 1): barriers.lagged_sphere_rows at these observations."""
+    def _lag_state(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Case I: (q, w, present acceleration) from the observations, each (n, 3)."""
         L = self.fast_layout
         q = -obs[:, L["sphere_center_rel_m"]]
         w = obs[:, L["vel_mps"]] - obs[:, L["sphere_vel_mps"]]
+        return q, w, attitude_accel(obs, L, self.config)
+
+    def _lag_rows(self, lag_state, u_ref: np.ndarray):
+        """Case I rows (n, 1, 3), (n, 1): barriers.lagged_sphere_rows linearised at u_ref."""
         r = self.config.sphere_radius_m - self.params.radius_margin_m
-        A, b, _ = lagged_sphere_rows(q, w, attitude_accel(obs, L, self.config), u_ref, r, self.params,
-                                     self.config, self.lag_s)
+        A, b, _ = lagged_sphere_rows(*lag_state, u_ref, r, self.params, self.config, self.lag_s)
         return A[:, None, :], b[:, None]
 
 
