@@ -5,6 +5,12 @@ conditions at the current state (DESIGN.md §8).
     from tunnel_env.shield import CBFShield
     env = CBFShield(gym.make("TunnelFlight-v0", task="proximity"))
 
+Case I (``shield_params()``: ``sphere_form = "stopping"``): one row from
+``tunnel_env.barriers.lagged_sphere_rows``: the stopping-point barrier h1s after one
+control period and a first-order lag ``lag_s`` (0.15 s in Case I) from the present
+acceleration read from the attitude, a discrete-time condition linearised at the agent's
+action and re-linearised at the answer (``RELINEARISE``). Cases II/III:
+
 Each step, with a0 the agent's action clipped to [-1, 1] and L = config.accel_limits,
 the rows ``A u >= b`` of ``tunnel_env.barriers.cbf_rows`` (the same code MPC-CBF uses;
 u = world acceleration in m/s^2 = L[:3] * a[:3]) are evaluated at the observation
@@ -20,8 +26,8 @@ moves the rotor disks up to ~0.1 m and the ceiling effect pulls harder close in.
 If a0 satisfies every row, the agent's action is passed on unchanged (bit for bit:
 the shield is the identity wherever no condition binds). Otherwise the shield
 solves, with PIQP, for the target t = (a0 + mu a_last) / (1 + mu) (a_last the
-previous applied action from the observation; ``rate_weight`` mu, default 1, 0 gives
-the pure nearest action),
+previous applied action from the observation; ``rate_weight`` mu, default 1, 5 in
+Case I, 0 gives the pure nearest action),
 
     min_{a, s}  |a_xyz - t_xyz|^2 + w1 sum(s) + w2 |s|^2
     s.t.        (A_i L / |A_i L|) . a_xyz + s_i >= b_i / |A_i L|,   -1 <= a <= 1,  s >= 0
@@ -220,6 +226,15 @@ class ShieldQP:
             target = (a0_xyz + rate_weight * a_prev_xyz) / (1.0 + rate_weight)
         else:
             target = a0_xyz
+        if rows.shape[0] == 1:  # Case I: one row, no constraint generation needed
+            a, ok = self._solve_rows(target, rows, hl)
+            if not ok:
+                a = self.fallback(rows)
+            short = float(hl[0] - rows[0] @ a)
+            if short > SLACK_TOL:  # no admissible action: push along the normal (below)
+                a = self.fallback(rows)
+                short = float(hl[0] - rows[0] @ a)
+            return a, max(short, 0.0), ok
         # Constraint generation: solve with the rows the target violates, add any row the
         # answer violates, repeat. Exact (the QP's optimum with all rows), and usually one
         # solve with one or two rows instead of all 2 x 4 (the other surfaces are far).
@@ -415,9 +430,10 @@ class CBFShield(gym.Wrapper):
     :param penalty: reward penalty per unit of correction (action units), >= 0; 0 = none.
     :param horizons_s: look-ahead times of the rows, 1 to 10 values in [0, 2] s.
     :param surface_margin_m: extra clearance kept by the surface barriers, [0, 0.5] m.
-    :param lag_s: time the present acceleration is held in the prediction, [0, 1] s.
+    :param lag_s: time the present acceleration is held in the prediction, [0, 1] s
+        (Case I: the first-order lag constant, (0, 1] s). None: 0.2 s, Case I 0.15 s.
     :param rate_weight: weight mu of |a - last_action|^2 in the QP when it intervenes,
-        >= 0 (0 = the pure nearest action; default 1).
+        >= 0 (0 = the pure nearest action). None: 1, Case I 5.
     :param hold_yaw: when it intervenes, also set the yaw command to 0 (default True).
     """
 
