@@ -120,14 +120,14 @@ def solver_timing(n: int = 2000) -> tuple[float, float]:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=0, help="seeds per cell (0: 16 for Case I, 24 for Case III)")
-    p.add_argument("--steps", type=int, default=0, help="steps per episode (0: 150 Case I, 300 Case III)")
+    p.add_argument("--seeds", type=int, default=0, help="seeds per cell (0: 24 for both)")
+    p.add_argument("--steps", type=int, default=0, help="steps per episode (0: 200 Case I, 300 Case III)")
     args = p.parse_args(argv)
     print("| task | policy | unshielded: violating episodes | worst | shielded: violating episodes | worst "
           "| interventions | infeasible steps |")
     print("|---|---|---|---|---|---|---|---|")
     records: dict[str, list] = {}
-    for task, seeds, steps, what in (("bounding", 16, 150, "excursion m"), ("proximity", 24, 300, "-clearance m")):
+    for task, seeds, steps, what in (("bounding", 24, 200, "excursion m"), ("proximity", 24, 300, "-clearance m")):
         seeds = range(args.seeds or seeds)
         steps = args.steps or steps
         for policy in ("random", "push", "turning"):

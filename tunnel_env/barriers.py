@@ -332,7 +332,7 @@ def cbf_rows(obs, layout: ObsLayout, config: TunnelFlightConfig, params: Barrier
 
 
 def lagged_sphere_rows(q, w, a_now, u_ref, radius_m: float, params: BarrierParams, config: TunnelFlightConfig,
-                       lag_s: float):
+                       lag_s: float, hold_s: float | None = None):
     """Discrete-time, lag-aware Case I condition on the stopping-point barrier, as rows A u >= b.
 
     Plant model (horizontal): the delivered acceleration a follows the command u with a
@@ -340,7 +340,8 @@ def lagged_sphere_rows(q, w, a_now, u_ref, radius_m: float, params: BarrierParam
     attitude); vertical: a = u at once. ``H(q, w, a) = h1s(q + lag_s w + lag_s^2 a / 2,
     w + lag_s a)`` (per axis, lag 0 vertically) is h1s after holding the present
     acceleration for the lag, which for a braking command is conservative against the
-    first-order response. The condition over one control period T is
+    first-order response. The condition over a hold time T (the command held; default
+    one control period) is
 
         H(x(T; u)) >= (1 - stop_gamma T) H(x(0)) + delta
 
@@ -353,15 +354,19 @@ def lagged_sphere_rows(q, w, a_now, u_ref, radius_m: float, params: BarrierParam
     :param u_ref: (n, 3) linearisation point, world acceleration command (m/s^2).
     :param radius_m: sphere radius (m).
     :param lag_s: the horizontal lag constant (s, > 0).
+    :param hold_s: T, how long the command is taken as held (s, > 0); None: one control
+        period. The shield uses two periods (0.2 s, the lag's length), see docs/training.md.
     :return: (A (n, 3), b (n,), H(x(T; u_ref)) (n,) minus delta, i.e. the row's value at u_ref).
     """
     q, w, a_now, u_ref = (np.ascontiguousarray(x, dtype=float).reshape(-1, 3) for x in (q, w, a_now, u_ref))
     n = q.shape[0]
+    T = config.control_dt_s if hold_s is None else float(hold_s)
+    if not (math.isfinite(T) and T > 0 and math.isfinite(lag_s) and lag_s > 0):
+        raise ValueError(f"hold_s and lag_s must be finite and > 0 s, got {hold_s!r}, {lag_s!r}")
     A, b, value = np.empty((n, 3)), np.empty(n), np.empty(n)
     d = params.disturbance(config) if params.robust else 0.0
     _lagged_rows_batch(q, w, a_now, u_ref, float(radius_m), params.stop_brake_mps2, params.eps_m,
-                       params.stop_speed_eps_mps, params.stop_gamma, config.control_dt_s, float(lag_s), d,
-                       A, b, value)
+                       params.stop_speed_eps_mps, params.stop_gamma, T, float(lag_s), d, A, b, value)
     return A, b, value
 
 

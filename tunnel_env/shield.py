@@ -7,7 +7,8 @@ conditions at the current state (DESIGN.md §8).
 
 Case I (``shield_params()``: ``sphere_form = "stopping"``): one row from
 ``tunnel_env.barriers.lagged_sphere_rows``: the stopping-point barrier h1s after one
-control period and a first-order lag ``lag_s`` (0.15 s in Case I) from the present
+period of ``CASE1_HOLD_S`` = 0.2 s with the command held and a first-order lag ``lag_s``
+(0.2 s) from the present
 acceleration read from the attitude, a discrete-time condition linearised at the agent's
 action and re-linearised at the answer (``RELINEARISE``). Cases II/III:
 
@@ -100,13 +101,17 @@ DEFAULT_LAG_S = 0.2  # measured: a horizontal step command is ~90 % realised aft
 # clipping then adds thrust (measured: Case III random policy, 32 seeds, wind at its
 # bound: 2 collisions with neither, none with both, smallest clearance 0.27 m).
 DEFAULT_RATE_WEIGHT = 1.0
-# Case I (lag-aware stopping-point rows, barriers.lagged_sphere_rows): the lag constant
-# of the first-order model and the rate weight, chosen by measurement (wind at its
-# bound, 16 seeds x 150 steps, random / push / turning push; docs/training.md): lag
-# 0.2 s (the step response's asymptotic lag) gave 4, 0, 5 violating episodes, 0.15 s
-# gave 0, 0, 2; rate weight 1, 3, 5 at 0.15 s: (0, 0, 2), (1, 0, 0), (0, 0, 0). The
-# heavier rate weight stops the 10 Hz bang-bang that overshoots the attitude loop.
-CASE1_LAG_S = 0.15
+# Case I (lag-aware stopping-point rows, barriers.lagged_sphere_rows), chosen by
+# measurement (wind at its bound; random / push / turning push; docs/training.md):
+# the condition looks CASE1_HOLD_S ahead with the command held, two control periods,
+# the length of the lag: with one period the command moves h1s too little within the
+# condition's horizon for the lag model's error (40 seeds x 200 steps: 2, 0, 1 episodes
+# left the sphere at lag 0.15 s); with two, 0, 0, 0 of 40 (and of 80 x 300 steps), lag
+# 0.2 s (the step response's asymptotic lag, as DEFAULT_LAG_S). The heavier rate weight
+# damps the 10 Hz bang-bang that overshoots the attitude loop (40 x 200: worst margins
+# 0.13-0.14 m inside with 5, 0.07-0.13 m with 1).
+CASE1_HOLD_S = 0.2
+CASE1_LAG_S = 0.2
 CASE1_RATE_WEIGHT = 5.0
 # Case I: re-linearisations of the lag-aware row after the first solve (assumption).
 RELINEARISE = 2
@@ -405,7 +410,7 @@ class ShieldCore:
     def _lag_rows(self, lag_state, u_ref: np.ndarray):
         """Case I rows (n, 1, 3), (n, 1): barriers.lagged_sphere_rows linearised at u_ref."""
         r = self.config.sphere_radius_m - self.params.radius_margin_m
-        A, b, _ = lagged_sphere_rows(*lag_state, u_ref, r, self.params, self.config, self.lag_s)
+        A, b, _ = lagged_sphere_rows(*lag_state, u_ref, r, self.params, self.config, self.lag_s, CASE1_HOLD_S)
         return A[:, None, :], b[:, None]
 
 
@@ -431,7 +436,7 @@ class CBFShield(gym.Wrapper):
     :param horizons_s: look-ahead times of the rows, 1 to 10 values in [0, 2] s.
     :param surface_margin_m: extra clearance kept by the surface barriers, [0, 0.5] m.
     :param lag_s: time the present acceleration is held in the prediction, [0, 1] s
-        (Case I: the first-order lag constant, (0, 1] s). None: 0.2 s, Case I 0.15 s.
+        (Case I: the first-order lag constant, (0, 1] s). None: 0.2 s.
     :param rate_weight: weight mu of |a - last_action|^2 in the QP when it intervenes,
         >= 0 (0 = the pure nearest action). None: 1, Case I 5.
     :param hold_yaw: when it intervenes, also set the yaw command to 0 (default True).
