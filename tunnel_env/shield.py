@@ -381,7 +381,13 @@ class ShieldCore:
         slack = np.zeros(n)
         for i in np.flatnonzero(violated):
             a_prev = obs[i, self.fast_layout["last_action"]][:3].astype(float)
-            a_xyz, s, ok = self.qp.solve(a0[i, :3], A[i], b[i], a_prev, self.rate_weight)
+            Ai, bi = A[i], b[i]
+            if self.lag_rows:
+                # Linearise the Case I row at the QP's target (a0 + mu a_prev) / (1 + mu),
+                # nearer the answer than a0 (fewer re-linearisations; measured).
+                t = np.clip((a0[i, :3] + self.rate_weight * a_prev) / (1.0 + self.rate_weight), -1.0, 1.0)
+                Ai, bi = (x[0] for x in self._lag_rows([x[i:i + 1] for x in lag_state], (t * self.scale[:3])[None]))
+            a_xyz, s, ok = self.qp.solve(a0[i, :3], Ai, bi, a_prev, self.rate_weight)
             for _ in range(RELINEARISE if self.lag_rows else 0):
                 # The Case I row is linearised at the agent's action: re-linearise at the
                 # answer and solve again while the exact (nonlinear) condition misses.
