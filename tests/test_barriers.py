@@ -275,3 +275,6 @@ def test_sphere_form_is_validated_and_mpc_default_unchanged():
         BarrierParams(sphere_form="round")
     with pytest.raises(ValueError, match="stop_brake_mps2 must be a finite number > 0"):
         BarrierParams(stop_brake_mps2=0.0)
+    with pytest.raises(ValueError, match="hold_s and lag_s must be finite and > 0"):
+        lagged_sphere_rows(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), 0.4,
+                           BarrierParams(), TunnelFlightConfig(), 0.2, hold_s=0.0)

@@ -136,6 +136,8 @@ def test_bad_inputs_are_clear_errors():
         CBFShield(env, surface_margin_m=2.0)
     with pytest.raises(TypeError, match="params must be a BarrierParams"):
         CBFShield(env, params={"gamma": 3})
+    with pytest.raises(ValueError, match=r"lag_s must be in \(0, 1\] s for the Case I"):
+        CBFShield(gym.make("TunnelFlight-v0", task="bounding"), lag_s=0.0)
     with pytest.raises(TypeError, match="needs a TunnelFlight env"):
         CBFShield(gym.make("Pendulum-v1"))
     shield = CBFShield(env)
