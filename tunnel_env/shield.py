@@ -9,8 +9,9 @@ Case I (``shield_params()``: ``sphere_form = "stopping"``): one row from
 ``tunnel_env.barriers.lagged_sphere_rows``: the stopping-point barrier h1s after one
 period of ``CASE1_HOLD_S`` = 0.2 s with the command held and a first-order lag ``lag_s``
 (0.2 s) from the present
-acceleration read from the attitude, a discrete-time condition linearised at the agent's
-action and re-linearised at the answer (``RELINEARISE``). Cases II/III:
+acceleration read from the attitude, a discrete-time condition, checked exactly at the
+agent's action, linearised at the QP's target for the solve and re-linearised at the
+answer (``RELINEARISE``). Cases II/III:
 
 Each step, with a0 the agent's action clipped to [-1, 1] and L = config.accel_limits,
 the rows ``A u >= b`` of ``tunnel_env.barriers.cbf_rows`` (the same code MPC-CBF uses;
