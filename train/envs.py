@@ -1,7 +1,8 @@
 """Environment construction for training and evaluation, one place for both.
 
 Training envs: ``gym.make`` (+ CBF shield when ``shield == "train"``) + ``Monitor``, in a
-DummyVecEnv, wrapped in VecNormalize. Evaluation envs: the benchmark task as
+``FreshInfoDummyVecEnv`` (DummyVecEnv without the per-step deep copy of the infos),
+wrapped in VecNormalize. Evaluation envs: the benchmark task as
 published (``randomize=False``), shielded when ``shield in ("train", "deploy")``.
 """
 
@@ -54,14 +55,57 @@ def make_env(cfg: TrainConfig, training: bool, monitor: bool = True, **overrides
 
 
 def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, seed: int | None = None):
-    """DummyVecEnv of ``n_envs`` envs seeded ``seed + i`` (seeds apply at the first reset)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
+    """FreshInfoDummyVecEnv of ``n_envs`` envs seeded ``seed + i`` (seeds apply at the first reset)."""
     n = cfg.n_envs if n_envs is None else n_envs
     fns: list[Callable[[], gym.Env]] = [
         (lambda: make_env(cfg, training)) for _ in range(n)
     ]
-    venv = DummyVecEnv(fns)
+    venv = _fresh_info_dummy_vec_env_class()(fns)
     base = cfg.seed if seed is None else seed
     venv.seed(base)
     return venv
+
+
+_FRESH_INFO_CLASS = None
+
+
+def _fresh_info_dummy_vec_env_class():
+    """``FreshInfoDummyVecEnv``, defined on first use (stable-baselines3 is imported lazily here).
+
+    SB3's ``DummyVecEnv.step_wait`` returns ``copy.deepcopy`` of all infos every step. For
+    TunnelFlight's info (15 entries, 8 arrays, a nested ``forces_n`` dict; about 40 objects)
+    that deep copy was the largest single overhead of PPO training: about 1.1 s of 5.1 s in
+    a profiled 8192-step learn, i.e. most of the gap to Pendulum-v1, whose info is empty.
+    The copy is not needed by the envs made here: TunnelFlight builds a fresh info dict
+    per step from a fresh copy of its info row (``TunnelFlightEnv._make_info``), and
+    Monitor/TimeLimit/the shield only add fresh entries, so no env mutates an info it
+    has returned. The one-level copy of each dict kept below still separates the
+    returned dicts from the vec env's own buffer (VecNormalize writes into them).
+    Everything else, resets and ``terminal_observation`` included, is DummyVecEnv's.
+    """
+    global _FRESH_INFO_CLASS
+    if _FRESH_INFO_CLASS is not None:
+        return _FRESH_INFO_CLASS
+    import numpy as np
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    class FreshInfoDummyVecEnv(DummyVecEnv):
+        """DummyVecEnv whose ``step_wait`` copies the info dicts one level deep, not deeply."""
+
+        def step_wait(self):
+            for i, env in enumerate(self.envs):
+                obs, self.buf_rews[i], terminated, truncated, info = env.step(self.actions[i])
+                self.buf_dones[i] = terminated or truncated
+                # SB3's VecEnv API: the time-limit flag and, at an episode end, the final
+                # observation in the info, then an automatic reset.
+                info["TimeLimit.truncated"] = truncated and not terminated
+                if self.buf_dones[i]:
+                    info["terminal_observation"] = obs
+                    obs, self.reset_infos[i] = env.reset()
+                self.buf_infos[i] = info
+                self._save_obs(i, obs)
+            return (self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones),
+                    [dict(info) for info in self.buf_infos])
+
+    _FRESH_INFO_CLASS = FreshInfoDummyVecEnv
+    return FreshInfoDummyVecEnv
