@@ -10,7 +10,8 @@ every 2 s), wind at its bound (wind_std_mps2 = 50 saturates at wind_max_mps2), w
 and without the shield; the same seeds for both. Timing: the shield's whole cost per step
 (``ShieldCore.filter`` on the observations and actions met in the runs above: rows,
 check, QP when it intervenes), median and 95th percentile, split by whether it
-intervened; and PIQP set up per call against one solver updated in place.
+intervened, and on batches of 16 observations (CBFShieldVector's call); and PIQP set up
+per call against one solver updated in place.
 """
 
 from __future__ import annotations
@@ -89,6 +90,25 @@ def filter_timing(record: list, repeats: int = 3) -> dict:
     return res
 
 
+def batch_timing(record: list, batch: int = 16, repeats: int = 3) -> tuple[float, float]:
+    """Median us per ShieldCore.filter call on ``batch`` observations at once (the vector
+    wrapper's use), and that per observation; the record's steps in consecutive chunks."""
+    core = record[0][0]
+    obs = np.array([o for _, o, _ in record])
+    act = np.array([a for _, _, a in record])
+    ts = []
+    for k in range(0, len(record) - batch + 1, batch):
+        o, a = obs[k:k + batch], act[k:k + batch]
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            core.filter(o, a)
+            best = min(best, time.perf_counter() - t0)
+        ts.append(best * 1e6)
+    med = float(np.median(ts))
+    return med, med / batch
+
+
 def solver_timing(n: int = 2000) -> tuple[float, float]:
     """Median us per solve: fresh PIQP setup per call vs update of one solver."""
     import piqp
@@ -140,6 +160,8 @@ def main(argv: list[str] | None = None) -> None:
         for key, (med, p95, count) in filter_timing(rec).items():
             label = {True: "intervened", False: "passed", "all": "all steps"}[key]
             print(f"shield cost per step, {task}, {label}: median {med:.1f} us, p95 {p95:.1f} us ({count} steps)")
+        per_call, per_obs = batch_timing(rec)
+        print(f"shield cost, {task}, batches of 16: median {per_call:.1f} us per call, {per_obs:.1f} us per observation")
     fresh, upd = solver_timing()
     print(f"PIQP median per solve: fresh setup {fresh:.1f} us, update in place {upd:.1f} us")
 

@@ -413,3 +413,66 @@ def _lagged_rows_batch(Q, W, ACC, U, r, ab, eps, veps, gamma, T, lag, d, A, b, v
         b[i] = ((1.0 - gamma * T) * h0 + delta - h1
                 + A[i, 0] * U[i, 0] + A[i, 1] * U[i, 1] + A[i, 2] * U[i, 2])
         value[i] = h1 - delta
+
+
+# ---- compiled single-pass kernels for the shield (same formulas as above) ---------------
+@njit(cache=True)
+def attitude_accel_batch(obs, euler_i, last_z_i, g, accel_z, out):
+    """Horizontal acceleration of the present attitude, per row of obs (shield.attitude_accel's formula).
+
+    :param obs: (n, obs_dim) observations; euler_i: start of euler_rad; last_z_i: index of
+        the last vertical command; g, accel_z: gravity and the z accel limit (m/s^2).
+    :param out: (n, 3) filled with m/s^2 (z entry 0).
+    """
+    for i in range(obs.shape[0]):
+        r, p, y = obs[i, euler_i], obs[i, euler_i + 1], obs[i, euler_i + 2]
+        cr, cp, cy = math.cos(r), math.cos(p), math.cos(y)
+        sr, sp, sy = math.sin(r), math.sin(p), math.sin(y)
+        zz = max(cp * cr, 0.2)
+        lift = (g + obs[i, last_z_i] * accel_z) / zz
+        out[i, 0] = lift * (cy * sp * cr + sy * sr)
+        out[i, 1] = lift * (sy * sp * cr - cy * sr)
+        out[i, 2] = 0.0
+
+
+@njit(cache=True)
+def predicted_surface_rows_batch(obs, acc, horizons, lag, vel_i, clear_i, normals, min_clear, a_max, eps,
+                                 gamma, z, lam, dist, A, b):
+    """cbf_rows of the surface barriers at the states predicted ``horizons`` ahead, one pass.
+
+    The prediction is shield.predict_obs's (present acceleration ``acc`` held for
+    ``lag``, then coasting); the rows are cbf_rows's for Cases II/III with a unit-normal
+    dh_dv (robust term ``dist`` per row, 0 when not robust).
+
+    :param obs: (n, obs_dim); acc: (n, 3) from attitude_accel_batch; horizons: (K,) s.
+    :param normals: (4, 3) SURFACE_NORMALS.
+    :param A: (n, K * 4, 3) filled with dh_dv; b: (n, K * 4) filled with the right-hand sides.
+    """
+    k = math.sqrt(2.0 * a_max)
+    se = math.sqrt(eps)
+    m = normals.shape[0]
+    for i in range(obs.shape[0]):
+        for kk in range(horizons.shape[0]):
+            t = horizons[kk]
+            ta = min(t, lag)
+            f = ta * (t - 0.5 * ta)
+            for j in range(m):
+                row = kk * m + j
+                dpn = 0.0
+                vn = 0.0
+                for c in range(3):
+                    nc = normals[j, c]
+                    dp = obs[i, vel_i + c] * t + acc[i, c] * f
+                    dpn += dp * nc
+                    vn += (obs[i, vel_i + c] + acc[i, c] * ta) * nc
+                    A[i, row, c] = nc
+                gap = obs[i, clear_i + j] + dpn - min_clear
+                if gap >= 0.0:
+                    root = math.sqrt(gap + eps)
+                    s = k * (root - se)
+                    ds = k / (2.0 * root)
+                else:
+                    s = k * gap / (2.0 * se)
+                    ds = k / (2.0 * se)
+                h = s + vn
+                b[i, row] = -(ds * vn) - gamma * (h**z - lam) + dist

@@ -67,13 +67,16 @@ import math
 import gymnasium as gym
 import numpy as np
 import piqp
+from numba import njit
 
 from tunnel_env.barriers import (
     SURFACE_NORMALS,
     BarrierParams,
+    _lagged_rows_batch,
+    attitude_accel_batch,
     barrier_kind,
     cbf_rows,
-    lagged_sphere_rows,
+    predicted_surface_rows_batch,
 )
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
@@ -185,6 +188,30 @@ def attitude_accel(obs: np.ndarray, layout, config: TunnelFlightConfig) -> np.nd
     return acc
 
 
+@njit(cache=True)
+def _rows_violated(A, b, u, tol, out):
+    """out[i] = some row m of obs i has A[i, m] . u[i] < b[i, m] - tol."""
+    for i in range(A.shape[0]):
+        hit = False
+        for m in range(A.shape[1]):
+            if A[i, m, 0] * u[i, 0] + A[i, m, 1] * u[i, 1] + A[i, m, 2] * u[i, 2] < b[i, m] - tol:
+                hit = True
+                break
+        out[i] = hit
+
+
+@njit(cache=True)
+def _unit_rows(A, b, scale, rows, hl):
+    """rows = A * scale normalised per row (a zero row kept, norm taken as 1), hl = b / norm."""
+    for i in range(A.shape[0]):
+        r0, r1, r2 = A[i, 0] * scale[0], A[i, 1] * scale[1], A[i, 2] * scale[2]
+        nrm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        if nrm < 1e-12:
+            nrm = 1.0
+        rows[i, 0], rows[i, 1], rows[i, 2] = r0 / nrm, r1 / nrm, r2 / nrm
+        hl[i] = b[i] / nrm
+
+
 class ShieldQP:
     """The projection QP for one env: PIQP's dense solver, one per row count, set up on
     first use and updated in place afterwards (measured 16 us against 20 us for a fresh
@@ -222,17 +249,17 @@ class ShieldQP:
         :return: (a_xyz in [-1, 1]^3, largest remaining row violation in action units,
             solver succeeded).
         """
-        rows = A * self.scale  # rows in action units
-        norms = np.sqrt(np.einsum("mi,mi->m", rows, rows))
-        norms[norms < 1e-12] = 1.0
-        rows /= norms[:, None]
-        hl = b / norms
+        m = A.shape[0]
+        rows, hl = np.empty((m, 3)), np.empty(m)
+        # rows in action units, normalised (compiled: the NumPy version cost ~10 us here)
+        _unit_rows(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(b, dtype=float), self.scale,
+                   rows, hl)
         if rate_weight > 0 and a_prev_xyz is not None:
             # min |a - a0|^2 + mu |a - a_prev|^2 = (1 + mu) |a - (a0 + mu a_prev) / (1 + mu)|^2 + const
             target = (a0_xyz + rate_weight * a_prev_xyz) / (1.0 + rate_weight)
         else:
             target = a0_xyz
-        if rows.shape[0] == 1:  # Case I: one row, no constraint generation needed
+        if m == 1:  # Case I: one row, no constraint generation needed
             a, ok = self._solve_rows(target, rows, hl)
             if not ok:
                 a = self.fallback(rows)
@@ -244,7 +271,7 @@ class ShieldQP:
         # Constraint generation: solve with the rows the target violates, add any row the
         # answer violates, repeat. Exact (the QP's optimum with all rows), and usually one
         # solve with one or two rows instead of all 2 x 4 (the other surfaces are far).
-        active = hl - rows @ np.clip(target, -1.0, 1.0) > ROW_TOL
+        active = hl - rows @ np.minimum(np.maximum(target, -1.0), 1.0) > ROW_TOL
         if not active.any():
             active[np.argmax(hl - rows @ a0_xyz)] = True  # the row a0 violates most
         ok = True
@@ -287,7 +314,7 @@ class ShieldQP:
             self._solvers.pop(m)  # start the next solve from a fresh setup
             return np.zeros(3), False
         # Interior-point iterates sit a hair inside the box: clip onto it exactly.
-        return np.clip(solver.result.x[:3], -1.0, 1.0), True
+        return np.minimum(np.maximum(solver.result.x[:3], -1.0), 1.0), True
 
     @staticmethod
     def fallback(rows_unit: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -351,6 +378,28 @@ class ShieldCore:
         self.lag_rows = case1
         if case1 and self.lag_s <= 0:
             raise ValueError(f"lag_s must be in (0, 1] s for the Case I lag-aware rows, got {lag_s!r}")
+        # Compiled row paths (same numbers as predict_obs + cbf_rows / lagged_sphere_rows,
+        # which stay the reference; measured: the NumPy versions cost ~50-60 us a step on
+        # one observation, bench/shield_step.py). Scalars are fixed here once.
+        L = self.fast_layout
+        cfg = self.config
+        self._euler_i = L["euler_rad"].start
+        self._last_i = L["last_action"].start
+        self._vel_i = L["vel_mps"].start
+        self._sc = L["sphere_center_rel_m"]
+        self._svel = L["sphere_vel_mps"]
+        self._dist = params.disturbance(cfg) if params.robust else 0.0
+        if case1:
+            self._lag_args = (cfg.sphere_radius_m - params.radius_margin_m, params.stop_brake_mps2,
+                              params.eps_m, params.stop_speed_eps_mps, params.stop_gamma, CASE1_HOLD_S,
+                              self.lag_s, self._dist)
+        elif barrier_kind(config) == "surface" and L["clearance_m"].stop - L["clearance_m"].start == 4:
+            self._surf_args = (self.horizons_s, self.lag_s, self._vel_i, L["clearance_m"].start,
+                               np.ascontiguousarray(SURFACE_NORMALS), cfg.min_clearance_m,
+                               params.accel_max(cfg), params.eps_m, params.gamma, params.z, params.lam,
+                               self._dist * float(np.linalg.norm(SURFACE_NORMALS[0])))
+        else:
+            self._surf_args = None
 
     def filter(self, obs: np.ndarray, action: np.ndarray):
         """Shielded actions for a batch.
@@ -360,40 +409,51 @@ class ShieldCore:
         :return: (applied (n, 4) float32, intervened (n,), correction (n,), feasible (n,), slack (n,)).
         """
         action = np.asarray(action)
-        bad = ~np.isfinite(action)
-        if bad.any():
+        if not np.isfinite(action).all():
+            bad = ~np.isfinite(action)
             raise ValueError(f"action has NaN or inf at entries {np.argwhere(bad).tolist()}: {action}")
         a0 = np.clip(action.astype(np.float64), -1.0, 1.0)
         n = action.shape[0]
         obs = np.asarray(obs, dtype=float).reshape(n, -1)
+        u0 = np.ascontiguousarray(a0[:, :3] * self.scale[:3])
         if self.lag_rows:
             lag_state = self._lag_state(obs)
-            A, b = self._lag_rows(lag_state, a0[:, :3] * self.scale[:3])
+            A, b = self._lag_rows(lag_state, u0)
+        elif self._surf_args is not None:
+            acc = np.empty((n, 3))
+            attitude_accel_batch(obs, self._euler_i, self._last_i + 2, self.config.gravity_mps2,
+                                 self.config.accel_limit_z_mps2, acc)
+            A = np.empty((n, self.horizons_s.size * 4, 3))
+            b = np.empty((n, self.horizons_s.size * 4))
+            predicted_surface_rows_batch(obs, acc, *self._surf_args, A, b)
         else:
             pred = predict_obs(obs, self.fast_layout, self.config, self.horizons_s, self.lag_s)
             A, b = cbf_rows(pred, self.fast_layout, self.config, self.params)  # (n, K, m, 3), (n, K, m)
             A = A.reshape(n, -1, 3)
             b = b.reshape(n, -1)
-        lhs = np.einsum("nmi,ni->nm", A, a0[:, :3] * self.scale[:3])
-        violated = (lhs < b - ROW_TOL).any(axis=1)
+        violated = np.empty(n, dtype=bool)
+        _rows_violated(A, b, u0, ROW_TOL, violated)
         applied = action.astype(np.float32, copy=True)
         correction = np.zeros(n)
         feasible = np.ones(n, dtype=bool)
         slack = np.zeros(n)
         for i in np.flatnonzero(violated):
-            a_prev = obs[i, self.fast_layout["last_action"]][:3].astype(float)
+            a_prev = obs[i, self._last_i:self._last_i + 3].copy()
             Ai, bi = A[i], b[i]
             if self.lag_rows:
+                state_i = [x[i:i + 1] for x in lag_state]
                 # Linearise the Case I row at the QP's target (a0 + mu a_prev) / (1 + mu),
                 # nearer the answer than a0 (fewer re-linearisations; measured).
-                t = np.clip((a0[i, :3] + self.rate_weight * a_prev) / (1.0 + self.rate_weight), -1.0, 1.0)
-                Ai, bi = (x[0] for x in self._lag_rows([x[i:i + 1] for x in lag_state], (t * self.scale[:3])[None]))
+                t = np.minimum(np.maximum((a0[i, :3] + self.rate_weight * a_prev) / (1.0 + self.rate_weight),
+                                          -1.0), 1.0)
+                Ai, bi = (x[0] for x in self._lag_rows(state_i, (t * self.scale[:3])[None]))
             a_xyz, s, ok = self.qp.solve(a0[i, :3], Ai, bi, a_prev, self.rate_weight)
             for _ in range(RELINEARISE if self.lag_rows else 0):
                 # The Case I row is linearised at the agent's action: re-linearise at the
                 # answer and solve again while the exact (nonlinear) condition misses.
-                Ai, bi = self._lag_rows([x[i:i + 1] for x in lag_state], (a_xyz * self.scale[:3])[None])
-                if Ai[0, 0] @ (a_xyz * self.scale[:3]) >= bi[0, 0] - ROW_TOL:
+                u_xyz = a_xyz * self.scale[:3]
+                Ai, bi = self._lag_rows(state_i, u_xyz[None])
+                if Ai[0, 0] @ u_xyz >= bi[0, 0] - ROW_TOL:
                     break
                 a_xyz, s, ok = self.qp.solve(a0[i, :3], Ai[0], bi[0], a_prev, self.rate_weight)
             new = a0[i].copy()
@@ -409,16 +469,23 @@ class ShieldCore:
 
     def _lag_state(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Case I: (q, w, present acceleration) from the observations, each (n, 3)."""
-        L = self.fast_layout
-        q = -obs[:, L["sphere_center_rel_m"]]
-        w = obs[:, L["vel_mps"]] - obs[:, L["sphere_vel_mps"]]
-        return q, w, attitude_accel(obs, L, self.config)
+        q = np.ascontiguousarray(-obs[:, self._sc])
+        w = np.ascontiguousarray(obs[:, self._vel_i:self._vel_i + 3] - obs[:, self._svel])
+        acc = np.empty((obs.shape[0], 3))
+        attitude_accel_batch(obs, self._euler_i, self._last_i + 2, self.config.gravity_mps2,
+                             self.config.accel_limit_z_mps2, acc)
+        return q, w, acc
 
     def _lag_rows(self, lag_state, u_ref: np.ndarray):
         """Case I rows (n, 1, 3), (n, 1): barriers.lagged_sphere_rows linearised at u_ref."""
-        r = self.config.sphere_radius_m - self.params.radius_margin_m
-        A, b, _ = lagged_sphere_rows(*lag_state, u_ref, r, self.params, self.config, self.lag_s, CASE1_HOLD_S)
-        return A[:, None, :], b[:, None]
+        # The kernel behind barriers.lagged_sphere_rows, called directly (its argument
+        # checks and conversions were done once in __init__).
+        q, w, acc = lag_state
+        n = q.shape[0]
+        A, b, value = np.empty((n, 1, 3)), np.empty((n, 1)), np.empty(n)
+        _lagged_rows_batch(q, w, acc, np.ascontiguousarray(u_ref, dtype=float), *self._lag_args,
+                           A.reshape(n, 3), b.reshape(n), value)
+        return A, b
 
 
 class _CachedLayout:
