@@ -389,6 +389,7 @@ class ShieldCore:
         self._sc = L["sphere_center_rel_m"]
         self._svel = L["sphere_vel_mps"]
         self._dist = params.disturbance(cfg) if params.robust else 0.0
+        self._surf_args = None
         if case1:
             self._lag_args = (cfg.sphere_radius_m - params.radius_margin_m, params.stop_brake_mps2,
                               params.eps_m, params.stop_speed_eps_mps, params.stop_gamma, CASE1_HOLD_S,
@@ -398,8 +399,6 @@ class ShieldCore:
                                np.ascontiguousarray(SURFACE_NORMALS), cfg.min_clearance_m,
                                params.accel_max(cfg), params.eps_m, params.gamma, params.z, params.lam,
                                self._dist * float(np.linalg.norm(SURFACE_NORMALS[0])))
-        else:
-            self._surf_args = None
 
     def filter(self, obs: np.ndarray, action: np.ndarray):
         """Shielded actions for a batch.
