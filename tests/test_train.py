@@ -288,3 +288,38 @@ def test_shipped_policy_loads_and_matches_its_name(folder):
     action, _ = policy.predict(obs)
     env.close()
     assert action.shape == (4,) and np.all(np.abs(action) <= 1.0 + 1e-6)
+
+
+def test_fresh_info_vec_env_equals_sb3_dummy_vec_env():
+    """The training vec env skips DummyVecEnv's deep copy of infos (a PPO-speed fix);
+    it must return exactly what DummyVecEnv returns, episode ends included."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import tunnel_env  # noqa: F401
+    from train.envs import _fresh_info_dummy_vec_env_class
+
+    def fns():  # short episodes so resets and terminal observations occur
+        return [lambda: gym.make("TunnelFlight-v0", max_episode_steps=7) for _ in range(2)]
+
+    plain, fresh = DummyVecEnv(fns()), _fresh_info_dummy_vec_env_class()(fns())
+    for venv in (plain, fresh):
+        venv.seed(5)
+    np.testing.assert_array_equal(plain.reset(), fresh.reset())
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(20):
+        a = rng.uniform(-1, 1, size=(2, 4)).astype(np.float32)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = plain.step(a), fresh.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        for x, y in zip(i1, i2):
+            assert x.keys() == y.keys()
+            for k in x:
+                if isinstance(x[k], dict):
+                    assert all(np.array_equal(x[k][f], y[k][f]) for f in x[k])
+                else:
+                    assert np.array_equal(x[k], y[k]) or x[k] == y[k]
+        ends += int(d1.sum())
+    assert ends >= 4  # the comparison covered episode ends (7-step limit, 20 steps, 2 envs)
