@@ -314,7 +314,7 @@ def test_fresh_info_vec_env_equals_sb3_dummy_vec_env():
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_array_equal(r1, r2)
         np.testing.assert_array_equal(d1, d2)
-        for x, y in zip(i1, i2):
+        for x, y in zip(i1, i2, strict=True):
             assert x.keys() == y.keys()
             for k in x:
                 if isinstance(x[k], dict):
