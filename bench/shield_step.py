@@ -19,55 +19,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401
-from tunnel_env.shield import CBFShield
-
-PUSHES = [(0, 0, -1), (0, 0, 1), (0, -1, 0), (0, 1, 0), (0, -1, -1), (0, 1, 1), (0, 1, -1), (0, -1, 1)]
-
-
-def run(task: str, policy: str, shielded: bool, seeds: range, steps: int, record: list | None = None) -> dict:
-    bad, worst, interventions, infeasible, n = 0, -np.inf, 0, 0, 0
-    for seed in seeds:
-        env = gym.make("TunnelFlight-v0", task=task, wind_std_mps2=50.0)
-        if shielded:
-            env = CBFShield(env)
-        env.action_space.seed(seed)
-        obs, _ = env.reset(seed=seed)
-        rng = np.random.default_rng(seed + 99)
-        if task == "proximity":
-            d = np.array(PUSHES[seed % len(PUSHES)], float)
-        else:
-            d = rng.normal(size=3)
-            d /= np.abs(d).max()
-        violated = False
-        for k in range(steps):
-            if policy == "random":
-                a = env.action_space.sample()
-            else:
-                if policy == "turning" and k % 20 == 0:
-                    d = rng.normal(size=3)
-                    d /= np.abs(d).max()
-                a = np.r_[d, 0.0].astype(np.float32)
-            if record is not None and shielded:
-                record.append((env.core, obs, a))
-            obs, _, term, trunc, info = env.step(a)
-            n += 1
-            interventions += int(info.get("shield_intervened", False))
-            infeasible += int(not info.get("shield_feasible", True))
-            if task == "bounding":
-                worst = max(worst, info["sphere_excursion_m"])
-                violated |= info["sphere_excursion_m"] > 0 or info["collision"]
-            else:
-                worst = max(worst, -info["min_clearance_m"])
-                violated |= info["collision"]
-            if term or trunc:
-                break
-        bad += violated
-    return {"bad": bad, "episodes": len(seeds), "worst": worst, "steps": n,
-            "interventions": interventions, "infeasible": infeasible}
+from tunnel_env.adversaries import count_violations
 
 
 def filter_timing(record: list, repeats: int = 3) -> dict:
@@ -151,8 +106,10 @@ def main(argv: list[str] | None = None) -> None:
         seeds = range(args.seeds or seeds)
         steps = args.steps or steps
         for policy in ("random", "push", "turning"):
-            free = run(task, policy, False, seeds, steps)
-            sh = run(task, policy, True, seeds, steps, records.setdefault(task, []))
+            free = count_violations(task, policy, False, seeds, steps)
+            rec = records.setdefault(task, [])
+            sh = count_violations(task, policy, True, seeds, steps,
+                                  on_step=lambda env, obs, a, rec=rec: rec.append((env.core, obs, a)))
             print(f"| {task} | {policy} | {free['bad']}/{free['episodes']} | {free['worst']:.3f} ({what}) | "
                   f"{sh['bad']}/{sh['episodes']} | {sh['worst']:.3f} | {sh['interventions']}/{sh['steps']} | "
                   f"{sh['infeasible']}/{sh['steps']} |", flush=True)

@@ -15,6 +15,7 @@ import pytest
 from scipy.optimize import minimize
 
 import tunnel_env  # noqa: F401
+from tunnel_env.adversaries import WIND_AT_BOUND, count_violations
 from tunnel_env.barriers import BarrierParams, cbf_rows
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
@@ -26,9 +27,6 @@ from tunnel_env.shield import (
     predict_obs,
     shield_params,
 )
-
-WIND_AT_BOUND = {"wind_std_mps2": 50.0}
-CASE3_PUSHES = [(0, 0, -1), (0, 0, 1), (0, -1, 0), (0, 1, 0), (0, -1, -1), (0, 1, 1), (0, 1, -1), (0, -1, 1)]
 
 
 # ---- the QP -------------------------------------------------------------------------------
@@ -198,49 +196,10 @@ def test_vector_shield_equals_single_shields(task):
 
 
 # ---- safety counts ------------------------------------------------------------------------
-def _policy(name: str, seed: int, task: str):
-    rng = np.random.default_rng(seed + 99)
-    if task == "proximity":
-        push = np.array(CASE3_PUSHES[seed % len(CASE3_PUSHES)], float)
-    else:
-        d = rng.normal(size=3)
-        push = d / np.abs(d).max()
-    state = {"d": push}
-
-    def act(env, k):
-        if name == "random":
-            return env.action_space.sample()
-        if name == "turning" and k % 20 == 0:
-            d = rng.normal(size=3)
-            state["d"] = d / np.abs(d).max()
-        return np.r_[state["d"], 0.0].astype(np.float32)
-
-    return act
-
-
 def _violations(task: str, policy: str, shielded: bool, seeds: range, steps: int) -> tuple[int, float]:
     """(episodes that violate, worst value): Case I leaves the sphere, Case III collides."""
-    bad, worst = 0, -np.inf
-    for seed in seeds:
-        env = gym.make("TunnelFlight-v0", task=task, **WIND_AT_BOUND)
-        if shielded:
-            env = CBFShield(env)
-        env.action_space.seed(seed)
-        env.reset(seed=seed)
-        act = _policy(policy, seed, task)
-        violated = False
-        for k in range(steps):
-            _, _, term, trunc, info = env.step(act(env, k))
-            if task == "bounding":
-                worst = max(worst, info["sphere_excursion_m"])
-                violated |= info["sphere_excursion_m"] > 0 or info["collision"]
-            else:
-                worst = max(worst, -info["min_clearance_m"])
-                violated |= info["collision"]
-            if term or trunc:
-                break
-        bad += violated
-    return bad, worst
+    r = count_violations(task, policy, shielded, seeds, steps)
+    return r["bad"], r["worst"]
 
 
 CASE3_SEEDS = range(24)
