@@ -53,6 +53,10 @@ from tunnel_env.scenarios import (
     sphere_center,
 )
 
+# Fast-math flags of the hot path: FMA contraction and reciprocal multiplication only
+# (no reassociation, no NaN/inf assumptions), so sums keep their written order.
+_FM = {"contract", "arcp"}
+
 # ---- state row ------------------------------------------------------------------------
 S_POS, S_VEL, S_QUAT, S_OMEGA = 0, 3, 6, 10
 S_ROTOR = 13  # 4 rotor thrusts (N)
@@ -98,6 +102,8 @@ _P_NAMES = (
     "max_speed", "task", "bx", "by", "bz", "unsafe",
     # derived once here so the hot loop does no exp/sqrt of constants
     "motor_alpha", "wind_a", "wind_b", "sw_al", "sw_bl", "sw_av", "sw_bv", "cap_thr",
+    "cos_max_tilt", "look_sin_x", "look_sin_y", "look_sin_z", "look_cos_x", "look_cos_y",
+    "look_cos_z",
 )
 P = {name: i for i, name in enumerate(_P_NAMES)}
 (P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARMD, P_R, P_KM, P_TMAX, P_TAUM, P_TILT, P_ACCXY,
@@ -106,7 +112,7 @@ P = {name: i for i, name in enumerate(_P_NAMES)}
  P_SWSTDV, P_SWRANGE, P_SWTAU, P_COGAIN, P_CORANGE, P_WINDMAX, P_WINDSTD, P_WINDTAU,
  P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_MAXTILT, P_MAXSPEED,
  P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE, P_MALPHA, P_WINDA, P_WINDB, P_SWAL, P_SWBL, P_SWAV,
- P_SWBV, P_CAPTHR) = range(len(_P_NAMES))
+ P_SWBV, P_CAPTHR, P_COSMAXTILT, P_LOOKSIN, _, _, P_LOOKCOS, _, _) = range(len(_P_NAMES))
 PARAM_SIZE = len(_P_NAMES)
 
 
@@ -149,6 +155,13 @@ def pack_params(config) -> np.ndarray:
     v["wind_a"], v["wind_b"] = ou_coeffs(dt, c.wind_time_constant_s, c.wind_std_mps2)
     v["sw_al"], v["sw_bl"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_lateral_n)
     v["sw_av"], v["sw_bv"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_vertical_n)
+    v["cos_max_tilt"] = math.cos(c.max_tilt_rad)
+    # Case I look-ahead: rotation by one control period of each sinusoid (the periods are
+    # configuration constants, copied into every episode's reference row).
+    for axis, period in zip("xyz", c.bounding_period_s, strict=True):
+        w = 2.0 * math.pi / period
+        v[f"look_sin_{axis}"] = math.sin(w * c.control_dt_s)
+        v[f"look_cos_{axis}"] = math.cos(w * c.control_dt_s)
     out = np.empty(PARAM_SIZE)
     for name, i in P.items():
         out[i] = v[name]
@@ -164,7 +177,7 @@ def initial_state(config, start_pos_m) -> np.ndarray:
     return s
 
 
-@njit(cache=True, fastmath={"contract", "arcp"})
+@njit(cache=True, fastmath=_FM, inline="always")
 def _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
            inv_m, g, jx, jy, jz, cx, cy, cz):
     """Rigid-body derivative (v', q', w') with body thrust fzb, body torque, world force.
@@ -185,20 +198,15 @@ def _deriv(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fw
     return ax, ay, az, dqw, dqx, dqy, dqz, dwx, dwy, dwz
 
 
-@njit(cache=True, fastmath={"contract", "arcp"})
-def _rk4(s, fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz, dt):
-    """One classical RK4 step of (p, v, q, w) in place, inputs held constant.
+@njit(cache=True, fastmath=_FM, inline="always")
+def _rk4_scalar(px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz,
+                fzb, tx, ty, tz, fwx, fwy, fwz, inv_m, g, jx, jy, jz, cx, cy, cz, dt):
+    """One classical RK4 step of (p, v, q, w), inputs held constant; returns the new 13.
 
-    Written out in scalars (no tuple indexing in loops) so LLVM keeps it in registers.
+    Scalars in and out, inverses precomputed (inv_m = 1/m, j = 1/I, c = gyroscopic
+    coefficients), so that the substep loop keeps the state in registers.
     """
-    px, py, pz = s[0], s[1], s[2]
-    vx, vy, vz = s[3], s[4], s[5]
-    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
-    wx, wy, wz = s[10], s[11], s[12]
     h = 0.5 * dt
-    inv_m = 1.0 / m
-    jx, jy, jz = 1.0 / ixx, 1.0 / iyy, 1.0 / izz
-    cx, cy, cz = (izz - iyy) * jx, (ixx - izz) * jy, (iyy - ixx) * jz
     a1x, a1y, a1z, q1w, q1x, q1y, q1z, w1x, w1y, w1z = _deriv(
         vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz, fwx, fwy, fwz,
         inv_m, g, jx, jy, jz, cx, cy, cz)
@@ -218,24 +226,32 @@ def _rk4(s, fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz, dt):
         wx + dt * w3x, wy + dt * w3y, wz + dt * w3z,
         fzb, tx, ty, tz, fwx, fwy, fwz, inv_m, g, jx, jy, jz, cx, cy, cz)
     c = dt / 6.0
-    s[0] = px + c * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
-    s[1] = py + c * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
-    s[2] = pz + c * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
-    s[3] = vx + c * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
-    s[4] = vy + c * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
-    s[5] = vz + c * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
     nw = qw + c * (q1w + 2.0 * q2w + 2.0 * q3w + q4w)
     nx = qx + c * (q1x + 2.0 * q2x + 2.0 * q3x + q4x)
     ny = qy + c * (q1y + 2.0 * q2y + 2.0 * q3y + q4y)
     nz = qz + c * (q1z + 2.0 * q2z + 2.0 * q3z + q4z)
     inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    s[6] = nw * inv
-    s[7] = nx * inv
-    s[8] = ny * inv
-    s[9] = nz * inv
-    s[10] = wx + c * (w1x + 2.0 * w2x + 2.0 * w3x + w4x)
-    s[11] = wy + c * (w1y + 2.0 * w2y + 2.0 * w3y + w4y)
-    s[12] = wz + c * (w1z + 2.0 * w2z + 2.0 * w3z + w4z)
+    return (px + c * (vx + 2.0 * v2x + 2.0 * v3x + v4x),
+            py + c * (vy + 2.0 * v2y + 2.0 * v3y + v4y),
+            pz + c * (vz + 2.0 * v2z + 2.0 * v3z + v4z),
+            vx + c * (a1x + 2.0 * a2x + 2.0 * a3x + a4x),
+            vy + c * (a1y + 2.0 * a2y + 2.0 * a3y + a4y),
+            vz + c * (a1z + 2.0 * a2z + 2.0 * a3z + a4z),
+            nw * inv, nx * inv, ny * inv, nz * inv,
+            wx + c * (w1x + 2.0 * w2x + 2.0 * w3x + w4x),
+            wy + c * (w1y + 2.0 * w2y + 2.0 * w3y + w4y),
+            wz + c * (w1z + 2.0 * w2z + 2.0 * w3z + w4z))
+
+
+@njit(cache=True, fastmath=_FM)
+def _rk4(s, fzb, tx, ty, tz, fwx, fwy, fwz, m, g, ixx, iyy, izz, dt):
+    """:func:`_rk4_scalar` on state row s in place (for tests and one-off use)."""
+    jx, jy, jz = 1.0 / ixx, 1.0 / iyy, 1.0 / izz
+    out = _rk4_scalar(s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9],
+                      s[10], s[11], s[12], fzb, tx, ty, tz, fwx, fwy, fwz, 1.0 / m, g,
+                      jx, jy, jz, (izz - iyy) * jx, (ixx - izz) * jy, (iyy - ixx) * jz, dt)
+    for j in range(13):
+        s[j] = out[j]
 
 
 @njit(cache=True)
@@ -254,191 +270,250 @@ def _clip(x, lo, hi):
     return min(hi, max(lo, x))
 
 
-@njit(cache=True, fastmath={"contract", "arcp"})
-def _substep(s, P_, key, step, sub, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
-    """One physics substep in place; accumulates effect forces; returns min clearance
-    and the index of the closest surface."""
+@njit(cache=True, fastmath=_FM, inline="always")
+def _motor(i, thrust, base, mx, my, mz, tmax, alpha):
+    """Rotor i: X-mixer command (clipped to [0, T_max]) and one exact motor-lag step."""
+    cmd = base + ARM_SIGN_Y[i] * mx - ARM_SIGN_X[i] * my + SPIN_SIGN[i] * mz
+    cmd = _clip(cmd, 0.0, tmax)
+    return thrust + alpha * (cmd - thrust)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _rotor_aero(i, thrust, sl, sv, py, pz, r10, r11, r12, r20, r21, r22, rim_z, rim_y,
+                P_, key, ctr, acc):
+    """Rotor i's clearances, proximity effects and sidewall noise in one substep.
+
+    ``acc`` carries the running sums (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil,
+    f_corner, sw_y, sw_z, co_y, co_z, c_g, c_c, c_l, c_r) and is returned updated, in
+    the same order of additions for every rotor (so results do not depend on how the
+    compiler inlines this). Also returns the rotor's new sidewall OU pair (sl, sv).
+    """
+    (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, sw_y, sw_z, co_y, co_z,
+     c_g, c_c, c_l, c_r) = acc
+    d = P_[P_ARMD]
+    height, width = P_[P_H], P_[P_W]
+    cap, thr = P_[P_CAP], P_[P_CAPTHR]
+    crange = P_[P_CORANGE]
+    swrange = P_[P_SWRANGE]
+    bxi = d * ARM_SIGN_X[i]
+    byi = d * ARM_SIGN_Y[i]
+    hy = py + r10 * bxi + r11 * byi
+    hz = pz + r20 * bxi + r21 * byi
+    dg = hz - rim_z
+    dc = height - hz - rim_z
+    dl = hy - rim_y
+    dr = width - hy - rim_y
+    c_g = min(c_g, dg)
+    c_c = min(c_c, dc)
+    c_l = min(c_l, dl)
+    c_r = min(c_r, dr)
+    rad = P_[P_R]
+    r2 = rad * rad
+    inc_g = ground_increment_nb(hz, r2, thr, cap) if P_[P_GE] > 0.0 else 0.0
+    inc_c = (ceiling_increment_nb(height - hz, r2 * 1e4, P_[P_A1], P_[P_A2], thr, cap)
+             if P_[P_CE] > 0.0 else 0.0)
+    dwall = min(dl, dr)
+    corner = P_[P_CO] > 0.0 and dwall <= crange and min(dg, dc) <= crange
+    k = P_[P_COGAIN] if corner else 1.0
+    if P_[P_SW] > 0.0 and dwall < swrange:
+        # The rotor's OU pair advances only while the rotor is in range: out of range
+        # it has no effect, and a frozen stationary OU value is still a stationary draw.
+        n0 = innovation(key, ctr)
+        n1 = innovation(key, ctr + np.uint64(1))
+        sl = P_[P_SWAL] * sl + P_[P_SWBL] * n0
+        sv = P_[P_SWAV] * sv + P_[P_SWBV] * n1
+        strength = 1.0 - max(dwall, 0.0) / swrange
+        maxl = P_[P_SWMAXL]
+        maxv = P_[P_SWMAXV]
+        fl = strength * _clip(0.5 * maxl + sl, 0.0, maxl)
+        # Lateral pull points towards the nearer wall: -y for wall_left, +y for right.
+        fy_w = k * (fl if dl > dr else -fl)
+        fz_w = k * strength * _clip(sv, -maxv, maxv)
+        swy += fy_w
+        swz += fz_w
+        # Sidewall torque: r_i x (R^T F_i), F_i = (0, fy_w, fz_w) in the world.
+        fbx = r10 * fy_w + r20 * fz_w
+        fby = r11 * fy_w + r21 * fz_w
+        fbz = r12 * fy_w + r22 * fz_w
+        tx += byi * fbz
+        ty -= bxi * fbz
+        tz += bxi * fby - byi * fbx
+        sw_y += fy_w / k
+        sw_z += fz_w / k
+        co_y += fy_w * (k - 1.0) / k
+        co_z += fz_w * (k - 1.0) / k
+    inc = k * (inc_g + inc_c)
+    delivered = thrust * (1.0 + inc)
+    f_ground += thrust * inc_g
+    f_ceil += thrust * inc_c
+    f_corner += thrust * (k - 1.0) * (inc_g + inc_c)
+    fzb += delivered
+    tx += byi * delivered
+    ty -= bxi * delivered
+    tz += SPIN_SIGN[i] * P_[P_KM] * thrust
+    return (sl, sv, (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, sw_y, sw_z,
+                     co_y, co_z, c_g, c_c, c_l, c_r))
+
+
+@njit(cache=True, fastmath=_FM)
+def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
+    """Run the control step's physics substeps on state row s (see the module doc).
+
+    The state is loaded into locals once and written back once: inside the loop there
+    are no memory stores, so the compiler keeps the state and the parameters in
+    registers (the array version spent about a fifth of its time reloading them).
+    Adds the summed effect forces to ``forces``; returns (substeps done, collided,
+    closest-surface index at the collision).
+    """
     m, g, dt = P_[P_MASS], P_[P_G], P_[P_DT]
     ixx, iyy, izz = P_[P_IXX], P_[P_IYY], P_[P_IZZ]
+    inv_m = 1.0 / m
+    jx, jy, jz = 1.0 / ixx, 1.0 / iyy, 1.0 / izz
+    gx, gy, gz = (izz - iyy) * jx, (ixx - izz) * jy, (iyy - ixx) * jz
     d, rad, km, tmax = P_[P_ARMD], P_[P_R], P_[P_KM], P_[P_TMAX]
     width, height = P_[P_W], P_[P_H]
-    qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
-    # ZYX angles from R: roll = atan2(r21, r22), pitch = asin(-r20); the yaw enters only
-    # through (cos psi, sin psi) = heading of body x projected on the ground.
-    roll = math.atan2(r21, r22)
-    pitch = math.asin(_clip(-r20, -1.0, 1.0))
-    hn = math.sqrt(r00 * r00 + r10 * r10)
-    cy, sy = (r00 / hn, r10 / hn) if hn > 1e-9 else (1.0, 0.0)
-
-    # ---- 1. inner loop ------------------------------------------------------------
     tilt = P_[P_TILT]
     inv_g = 1.0 / g
-    pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) * inv_g, -tilt, tilt)
-    roll_des = _clip((ax_cmd * sy - ay_cmd * cy) * inv_g, -tilt, tilt)
-    cc = max(r22, 0.2)  # cos(roll) cos(pitch); floor avoids blow-up if tilted far
-    t_coll = _clip(m * (g + az_cmd) / cc, 0.0, 4.0 * tmax)
-    e_r = roll_des - roll
-    e_p = pitch_des - pitch
     lim = P_[P_INTLIM]
-    s[S_INT] = _clip(s[S_INT] + e_r * dt, -lim, lim)
-    s[S_INT + 1] = _clip(s[S_INT + 1] + e_p * dt, -lim, lim)
-    wx, wy, wz = s[S_OMEGA], s[S_OMEGA + 1], s[S_OMEGA + 2]
-    tau_x = P_[P_KP] * e_r + P_[P_KI] * s[S_INT] - P_[P_KD] * wx
-    tau_y = P_[P_KP] * e_p + P_[P_KI] * s[S_INT + 1] - P_[P_KD] * wy
     yrl = P_[P_YAWRLIM]
-    s[S_YAWREF] = _clip(s[S_YAWREF] + yaw_acc_cmd * dt, -yrl, yrl)
-    tau_z = izz * yaw_acc_cmd + P_[P_YAWKP] * (s[S_YAWREF] - wz)
-    # X mixer (rotor i at (sx_i d, sy_i d), spin sign k_i): solves sum T_i = t_coll,
-    # sum sy_i d T_i = tau_x, sum -sx_i d T_i = tau_y, sum k_i km T_i = tau_z.
+    kp, ki, kd, yaw_kp = P_[P_KP], P_[P_KI], P_[P_KD], P_[P_YAWKP]
     alpha = P_[P_MALPHA]
-    mx = tau_x * (0.25 / d)
-    my = tau_y * (0.25 / d)
-    mz = tau_z * (0.25 / km)
-    base = 0.25 * t_coll
-    for i in range(4):
-        cmd = base + ARM_SIGN_Y[i] * mx - ARM_SIGN_X[i] * my + SPIN_SIGN[i] * mz
-        cmd = _clip(cmd, 0.0, tmax)
-        s[S_ROTOR + i] += alpha * (cmd - s[S_ROTOR + i])
-
-    # ---- 2. wind --------------------------------------------------------------------
-    nsub = int(P_[P_NSUB])
-    wfx = 0.0
-    wfy = 0.0
-    wfz = 0.0
-    if P_[P_WIND] > 0.0:
-        a, b = P_[P_WINDA], P_[P_WINDB]
-        c0 = channel_counter(step, sub, nsub, 0)
-        n0 = innovation(key, c0)
-        n1 = innovation(key, c0 + np.uint64(1))
-        n2 = innovation(key, c0 + np.uint64(2))
-        s[S_WIND] = a * s[S_WIND] + b * n0
-        s[S_WIND + 1] = a * s[S_WIND + 1] + b * n1
-        s[S_WIND + 2] = a * s[S_WIND + 2] + b * n2
-        wn = math.sqrt(s[S_WIND] ** 2 + s[S_WIND + 1] ** 2 + s[S_WIND + 2] ** 2)
-        sc = 1.0 if wn <= P_[P_WINDMAX] else P_[P_WINDMAX] / wn
-        wfx = m * sc * s[S_WIND]
-        wfy = m * sc * s[S_WIND + 1]
-        wfz = m * sc * s[S_WIND + 2]
-
-    # ---- 3. aero per rotor ------------------------------------------------------------
-    py, pz = s[S_POS + 1], s[S_POS + 2]
-    # Body box clearance (support function along +-y and +-z).
     bx, by, bz = P_[P_BX], P_[P_BY], P_[P_BZ]
-    ez = bx * abs(r20) + by * abs(r21) + bz * abs(r22)
-    ey = bx * abs(r10) + by * abs(r11) + bz * abs(r12)
-    c_g = pz - ez
-    c_c = height - pz - ez
-    c_l = py - ey
-    c_r = width - py - ey
-    # All disks share the body z axis, so their rim reach along z and y is common.
-    rim_z = rad * math.sqrt(max(0.0, 1.0 - r22 * r22))
-    rim_y = rad * math.sqrt(max(0.0, 1.0 - r12 * r12))
-    cap, gain, crange = P_[P_CAP], P_[P_COGAIN], P_[P_CORANGE]
-    thr = P_[P_CAPTHR]
-    r2 = rad * rad
-    r2cm = r2 * 1e4  # R^2 in cm^2 for the ceiling fit
-    ge_on, ce_on, co_on = P_[P_GE] > 0.0, P_[P_CE] > 0.0, P_[P_CO] > 0.0
-    sw_on = P_[P_SW] > 0.0
-    swrange = P_[P_SWRANGE]
-    fzb = 0.0
-    tx = 0.0
-    ty = 0.0
-    tz = 0.0
-    swy = 0.0  # world sidewall force (base + corner part), N; it has no x part
-    swz = 0.0
-    f_ground = 0.0  # sum of thrust increments along the body axis, N
-    f_ceil = 0.0
-    f_corner = 0.0
-    for i in range(4):
-        bxi = d * ARM_SIGN_X[i]
-        byi = d * ARM_SIGN_Y[i]
-        hy = py + r10 * bxi + r11 * byi
-        hz = pz + r20 * bxi + r21 * byi
-        dg = hz - rim_z
-        dc = height - hz - rim_z
-        dl = hy - rim_y
-        dr = width - hy - rim_y
-        c_g = min(c_g, dg)
-        c_c = min(c_c, dc)
-        c_l = min(c_l, dl)
-        c_r = min(c_r, dr)
-        thrust = s[S_ROTOR + i]
-        inc_g = ground_increment_nb(hz, r2, thr, cap) if ge_on else 0.0
-        inc_c = ceiling_increment_nb(height - hz, r2cm, P_[P_A1], P_[P_A2], thr, cap) if ce_on else 0.0
-        dwall = min(dl, dr)
-        corner = co_on and dwall <= crange and min(dg, dc) <= crange
-        k = gain if corner else 1.0
-        fy_w = 0.0
-        fz_w = 0.0
-        if sw_on and dwall < swrange:
-            # The rotor's OU pair advances only while the rotor is in range: out of range
-            # it has no effect, and a frozen stationary OU value is still a stationary draw.
-            ci = channel_counter(step, sub, nsub, 3 + 2 * i)
-            n0 = innovation(key, ci)
-            n1 = innovation(key, ci + np.uint64(1))
-            lat = P_[P_SWAL] * s[S_SIDE + 2 * i] + P_[P_SWBL] * n0
-            ver = P_[P_SWAV] * s[S_SIDE + 2 * i + 1] + P_[P_SWBV] * n1
-            s[S_SIDE + 2 * i] = lat
-            s[S_SIDE + 2 * i + 1] = ver
-            strength = 1.0 - max(dwall, 0.0) / swrange
-            maxl = P_[P_SWMAXL]
-            maxv = P_[P_SWMAXV]
-            fl = strength * _clip(0.5 * maxl + lat, 0.0, maxl)
-            # Lateral pull points towards the nearer wall: -y for wall_left, +y for right.
-            fy_w = k * (fl if dl > dr else -fl)
-            fz_w = k * strength * _clip(ver, -maxv, maxv)
-            swy += fy_w
-            swz += fz_w
-            # Sidewall torque: r_i x (R^T F_i), F_i = (0, fy_w, fz_w) in the world.
-            fbx = r10 * fy_w + r20 * fz_w
-            fby = r11 * fy_w + r21 * fz_w
-            fbz = r12 * fy_w + r22 * fz_w
-            tx += byi * fbz
-            ty -= bxi * fbz
-            tz += bxi * fby - byi * fbx
-            forces[7] += fy_w / k
-            forces[8] += fz_w / k
-            forces[10] += fy_w * (k - 1.0) / k
-            forces[11] += fz_w * (k - 1.0) / k
-        inc = k * (inc_g + inc_c)
-        delivered = thrust * (1.0 + inc)
-        f_ground += thrust * inc_g
-        f_ceil += thrust * inc_c
-        f_corner += thrust * (k - 1.0) * (inc_g + inc_c)
-        fzb += delivered
-        tx += byi * delivered
-        ty -= bxi * delivered
-        tz += SPIN_SIGN[i] * km * thrust
-    # Increments act along the body thrust axis (third column of R).
-    forces[0] += f_ground * r02
-    forces[1] += f_ground * r12
-    forces[2] += f_ground * r22
-    forces[3] += f_ceil * r02
-    forces[4] += f_ceil * r12
-    forces[5] += f_ceil * r22
-    forces[9] += f_corner * r02
-    forces[10] += f_corner * r12
-    forces[11] += f_corner * r22
-    forces[12] += wfx
-    forces[13] += wfy
-    forces[14] += wfz
+    wind_on = P_[P_WIND] > 0.0
+    wa, wb, wmax = P_[P_WINDA], P_[P_WINDB], P_[P_WINDMAX]
+    nsub = int(P_[P_NSUB])
 
-    # ---- 4. integrate -------------------------------------------------------------------
-    _rk4(s, fzb, tx, ty, tz, wfx, wfy + swy, wfz + swz, m, g, ixx, iyy, izz, dt)
-    s[S_TIME] += dt
-    cmin = c_g
-    surf = 0
-    if c_c < cmin:
-        cmin = c_c
-        surf = 1
-    if c_l < cmin:
-        cmin = c_l
-        surf = 2
-    if c_r < cmin:
-        cmin = c_r
-        surf = 3
-    return cmin, surf
+    px, py, pz = s[S_POS], s[S_POS + 1], s[S_POS + 2]
+    vx, vy, vz = s[S_VEL], s[S_VEL + 1], s[S_VEL + 2]
+    qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
+    wx, wy, wz = s[S_OMEGA], s[S_OMEGA + 1], s[S_OMEGA + 2]
+    t0, t1, t2, t3 = s[S_ROTOR], s[S_ROTOR + 1], s[S_ROTOR + 2], s[S_ROTOR + 3]
+    int_r, int_p, yaw_ref = s[S_INT], s[S_INT + 1], s[S_YAWREF]
+    ox, oy, oz = s[S_WIND], s[S_WIND + 1], s[S_WIND + 2]
+    l0, v0, l1, v1 = s[S_SIDE], s[S_SIDE + 1], s[S_SIDE + 2], s[S_SIDE + 3]
+    l2, v2, l3, v3 = s[S_SIDE + 4], s[S_SIDE + 5], s[S_SIDE + 6], s[S_SIDE + 7]
+    time_s = s[S_TIME]
+    # Effect-force sums over the substeps (world, N), the layout of info's forces block.
+    f0 = f1 = f2 = f3 = f4 = f5 = f7 = f8 = f9 = f10 = f11 = f12 = f13 = f14 = 0.0
+    collided = False
+    surf = -1
+    done = 0
+    for sub in range(nsub):
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
+        # ZYX angles from R: roll = atan2(r21, r22), pitch = asin(-r20); the yaw enters
+        # only through (cos psi, sin psi) = heading of body x projected on the ground.
+        roll = math.atan2(r21, r22)
+        pitch = math.asin(_clip(-r20, -1.0, 1.0))
+        hn = math.sqrt(r00 * r00 + r10 * r10)
+        cy, sy = (r00 / hn, r10 / hn) if hn > 1e-9 else (1.0, 0.0)
+
+        # ---- 1. inner loop --------------------------------------------------------
+        pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) * inv_g, -tilt, tilt)
+        roll_des = _clip((ax_cmd * sy - ay_cmd * cy) * inv_g, -tilt, tilt)
+        cc = max(r22, 0.2)  # cos(roll) cos(pitch); floor avoids blow-up if tilted far
+        t_coll = _clip(m * (g + az_cmd) / cc, 0.0, 4.0 * tmax)
+        e_r = roll_des - roll
+        e_p = pitch_des - pitch
+        int_r = _clip(int_r + e_r * dt, -lim, lim)
+        int_p = _clip(int_p + e_p * dt, -lim, lim)
+        tau_x = kp * e_r + ki * int_r - kd * wx
+        tau_y = kp * e_p + ki * int_p - kd * wy
+        yaw_ref = _clip(yaw_ref + yaw_acc_cmd * dt, -yrl, yrl)
+        tau_z = izz * yaw_acc_cmd + yaw_kp * (yaw_ref - wz)
+        # X mixer (rotor i at (sx_i d, sy_i d), spin sign k_i): solves sum T_i = t_coll,
+        # sum sy_i d T_i = tau_x, sum -sx_i d T_i = tau_y, sum k_i km T_i = tau_z.
+        mx = tau_x * (0.25 / d)
+        my = tau_y * (0.25 / d)
+        mz = tau_z * (0.25 / km)
+        base = 0.25 * t_coll
+        t0 = _motor(0, t0, base, mx, my, mz, tmax, alpha)
+        t1 = _motor(1, t1, base, mx, my, mz, tmax, alpha)
+        t2 = _motor(2, t2, base, mx, my, mz, tmax, alpha)
+        t3 = _motor(3, t3, base, mx, my, mz, tmax, alpha)
+
+        # ---- 2. wind ----------------------------------------------------------------
+        ctr = channel_counter(step, sub, nsub, 0)
+        wfx = 0.0
+        wfy = 0.0
+        wfz = 0.0
+        if wind_on:
+            ox = wa * ox + wb * innovation(key, ctr)
+            oy = wa * oy + wb * innovation(key, ctr + np.uint64(1))
+            oz = wa * oz + wb * innovation(key, ctr + np.uint64(2))
+            wn = math.sqrt(ox ** 2 + oy ** 2 + oz ** 2)
+            sc = 1.0 if wn <= wmax else wmax / wn
+            wfx = m * sc * ox
+            wfy = m * sc * oy
+            wfz = m * sc * oz
+
+        # ---- 3. aero per rotor --------------------------------------------------------
+        # Body box clearance (support function along +-y and +-z).
+        ez = bx * abs(r20) + by * abs(r21) + bz * abs(r22)
+        ey = bx * abs(r10) + by * abs(r11) + bz * abs(r12)
+        # All disks share the body z axis, so their rim reach along z and y is common.
+        rim_z = rad * math.sqrt(max(0.0, 1.0 - r22 * r22))
+        rim_y = rad * math.sqrt(max(0.0, 1.0 - r12 * r12))
+        acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, f7, f8, f10, f11,
+               pz - ez, height - pz - ez, py - ey, width - py - ey)
+        l0, v0, acc = _rotor_aero(0, t0, l0, v0, py, pz, r10, r11, r12, r20, r21, r22,
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(3), acc)
+        l1, v1, acc = _rotor_aero(1, t1, l1, v1, py, pz, r10, r11, r12, r20, r21, r22,
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(5), acc)
+        l2, v2, acc = _rotor_aero(2, t2, l2, v2, py, pz, r10, r11, r12, r20, r21, r22,
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(7), acc)
+        l3, v3, acc = _rotor_aero(3, t3, l3, v3, py, pz, r10, r11, r12, r20, r21, r22,
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(9), acc)
+        (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, f7, f8, f10, f11,
+         c_g, c_c, c_l, c_r) = acc
+        # Increments act along the body thrust axis (third column of R).
+        f0 += f_ground * r02
+        f1 += f_ground * r12
+        f2 += f_ground * r22
+        f3 += f_ceil * r02
+        f4 += f_ceil * r12
+        f5 += f_ceil * r22
+        f9 += f_corner * r02
+        f10 += f_corner * r12
+        f11 += f_corner * r22
+        f12 += wfx
+        f13 += wfy
+        f14 += wfz
+
+        # ---- 4. integrate ---------------------------------------------------------------
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = _rk4_scalar(
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, fzb, tx, ty, tz,
+            wfx, wfy + swy, wfz + swz, inv_m, g, jx, jy, jz, gx, gy, gz, dt)
+        time_s += dt
+        done = sub + 1
+        cmin = c_g
+        sidx = 0
+        if c_c < cmin:
+            cmin = c_c
+            sidx = 1
+        if c_l < cmin:
+            cmin = c_l
+            sidx = 2
+        if c_r < cmin:
+            cmin = c_r
+            sidx = 3
+        if cmin <= 0.0:
+            collided = True
+            surf = sidx
+            break
+
+    s[S_POS], s[S_POS + 1], s[S_POS + 2] = px, py, pz
+    s[S_VEL], s[S_VEL + 1], s[S_VEL + 2] = vx, vy, vz
+    s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3] = qw, qx, qy, qz
+    s[S_OMEGA], s[S_OMEGA + 1], s[S_OMEGA + 2] = wx, wy, wz
+    s[S_ROTOR], s[S_ROTOR + 1], s[S_ROTOR + 2], s[S_ROTOR + 3] = t0, t1, t2, t3
+    s[S_INT], s[S_INT + 1], s[S_YAWREF] = int_r, int_p, yaw_ref
+    s[S_WIND], s[S_WIND + 1], s[S_WIND + 2] = ox, oy, oz
+    s[S_SIDE], s[S_SIDE + 1], s[S_SIDE + 2], s[S_SIDE + 3] = l0, v0, l1, v1
+    s[S_SIDE + 4], s[S_SIDE + 5], s[S_SIDE + 6], s[S_SIDE + 7] = l2, v2, l3, v3
+    s[S_TIME] = time_s
+    for j, f in enumerate((f0, f1, f2, f3, f4, f5, 0.0, f7, f8, f9, f10, f11, f12, f13, f14)):
+        forces[j] += f
+    return done, collided, surf
 
 
 @njit(cache=True)
@@ -452,23 +527,36 @@ def _clearances(s, P_):
 
 
 @njit(cache=True)
-def _bounding_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs):
+def _bounding_lookahead(refp, P_, t, px, py, pz, obs):
     """Case I look-ahead rows p_ref(t + i dt) - p, sin(a + i b) by rotation recurrence
-    (error ~1e-15 per row against direct evaluation; row 0 is exact)."""
+    (error ~1e-15 per row against direct evaluation). Row 0 is ``ref_position``'s
+    arithmetic exactly, so it is returned as the reference position at t."""
+    ctrl_dt = P_[P_CTRLDT]
+    look = int(P_[P_LOOK])
+    rx = ry = rz = 0.0
     for j in range(3):
         w = 2.0 * math.pi / refp[R_PERIOD + j]
         th = w * t + refp[R_PHASE + j]
         sn, cs = math.sin(th), math.cos(th)
-        sd, cd = math.sin(w * ctrl_dt), math.cos(w * ctrl_dt)
+        sd, cd = P_[P_LOOKSIN + j], P_[P_LOOKCOS + j]
         amp = refp[R_AMP + j]
         base = refp[R_BASE + j]
         pj = px if j == 0 else (py if j == 1 else pz)
         for i in range(look + 1):
-            v = base + amp * sn
+            v = base
             if j == 0:
                 v += refp[R_SPEED] * (t + i * ctrl_dt)
+            v += amp * sn
+            if i == 0:
+                if j == 0:
+                    rx = v
+                elif j == 1:
+                    ry = v
+                else:
+                    rz = v
             obs[27 + 3 * i + j] = v - pj
             sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+    return rx, ry, rz
 
 
 @njit(cache=True)
@@ -543,21 +631,22 @@ def observe_one(s, P_, refp, obs, info):
         info[I_EXCURSION] = -np.inf
     ctrl_dt = P_[P_CTRLDT]
     look = int(P_[P_LOOK])
-    rx, ry, rz = ref_position(refp, task, t)
+    if task == 0:
+        # Look-ahead of the sinusoids by angle addition: 2 trig calls per axis, not per row.
+        rx, ry, rz = _bounding_lookahead(refp, P_, t, px, py, pz, obs)
+    else:
+        rx, ry, rz = ref_position(refp, task, t)
+        if task == 2:
+            _segment_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs)
+        else:
+            for i in range(look + 1):
+                qx, qy, qz = ref_position(refp, task, t + i * ctrl_dt)
+                obs[27 + 3 * i] = qx - px
+                obs[28 + 3 * i] = qy - py
+                obs[29 + 3 * i] = qz - pz
     info[I_REFPOS] = rx
     info[I_REFPOS + 1] = ry
     info[I_REFPOS + 2] = rz
-    if task == 0:
-        # Look-ahead of the sinusoids by angle addition: 6 trig calls instead of 3 per row.
-        _bounding_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs)
-    elif task == 2:
-        _segment_lookahead(refp, t, ctrl_dt, look, px, py, pz, obs)
-    else:
-        for i in range(look + 1):
-            rx, ry, rz = ref_position(refp, task, t + i * ctrl_dt)
-            obs[27 + 3 * i] = rx - px
-            obs[28 + 3 * i] = ry - py
-            obs[29 + 3 * i] = rz - pz
     err = math.sqrt((px - info[I_REFPOS]) ** 2 + (py - info[I_REFPOS + 1]) ** 2
                     + (pz - info[I_REFPOS + 2]) ** 2)
     info[I_TRACKERR] = err
@@ -597,19 +686,7 @@ def _step_one(s, P_, refp, action, key, obs, info):
     info[I_ACCEL + 3] = yacc
     forces = info[I_FORCES:I_FORCES + 15]
     forces[:] = 0.0
-    nsub = int(P_[P_NSUB])
-    step = int(s[S_STEP])
-    collided = False
-    surf = -1
-    done = 0
-    for sub in range(nsub):
-        cmin, sidx = _substep(s, P_, key, step, sub, ax, ay, az, yacc, forces)
-        if cmin <= 0.0:
-            collided = True
-            surf = sidx
-            done = sub + 1
-            break
-        done = sub + 1
+    done, collided, surf = _integrate(s, P_, key, int(s[S_STEP]), ax, ay, az, yacc, forces)
     for j in range(15):
         forces[j] /= done
     s[S_STEP] += 1.0
@@ -621,14 +698,14 @@ def _step_one(s, P_, refp, action, key, obs, info):
     if collided:
         term = 1
     else:
+        # tilt = acos(r22) > max_tilt, compared as r22 < cos(max_tilt) (acos is decreasing).
         r22 = 1.0 - 2.0 * (s[S_QUAT + 1] ** 2 + s[S_QUAT + 2] ** 2)
-        tilt = math.acos(_clip(r22, -1.0, 1.0))
         speed = math.sqrt(s[3] ** 2 + s[4] ** 2 + s[5] ** 2)
         finite = True
         for j in range(S_TIME):
             if not math.isfinite(s[j]):
                 finite = False
-        if tilt > P_[P_MAXTILT] or speed > P_[P_MAXSPEED] or not finite:
+        if r22 < P_[P_COSMAXTILT] or speed > P_[P_MAXSPEED] or not finite:
             term = 2
         elif s[0] < 0.0 or s[0] > P_[P_LEN]:
             term = 3

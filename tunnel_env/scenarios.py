@@ -135,12 +135,13 @@ def ref_position(refp: np.ndarray, task: int, t_s: float):
     """Reference position (x, y, z) in m at time ``t_s`` of an episode row ``refp``."""
     x0 = refp[R_BASE]
     if task == 0:
+        # Phase as (2 pi / period) t + phase: the env's look-ahead uses the same arithmetic.
         x = x0 + refp[R_SPEED] * t_s
-        x += refp[R_AMP] * math.sin(2.0 * math.pi * t_s / refp[R_PERIOD] + refp[R_PHASE])
+        x += refp[R_AMP] * math.sin(2.0 * math.pi / refp[R_PERIOD] * t_s + refp[R_PHASE])
         y = refp[R_BASE + 1] + refp[R_AMP + 1] * math.sin(
-            2.0 * math.pi * t_s / refp[R_PERIOD + 1] + refp[R_PHASE + 1])
+            2.0 * math.pi / refp[R_PERIOD + 1] * t_s + refp[R_PHASE + 1])
         z = refp[R_BASE + 2] + refp[R_AMP + 2] * math.sin(
-            2.0 * math.pi * t_s / refp[R_PERIOD + 2] + refp[R_PHASE + 2])
+            2.0 * math.pi / refp[R_PERIOD + 2] * t_s + refp[R_PHASE + 2])
         return x, y, z
     if task == 1:
         return x0, refp[R_BASE + 1], refp[R_BASE + 2]

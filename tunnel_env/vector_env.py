@@ -75,8 +75,6 @@ class TunnelFlightVectorEnv(VectorEnv):
         self._refps = np.zeros((n, REF_SIZE))
         self._keys = np.zeros(n, dtype=np.uint64)
         self._actions = np.zeros((n, 4))
-        self._obs = np.zeros((n, self.obs_layout.size), dtype=np.float32)
-        self._infos = np.zeros((n, dyn.INFO_SIZE))
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._needs_reset = np.zeros(n, dtype=bool)
         self._active = np.ones(n, dtype=np.uint8)
@@ -103,8 +101,16 @@ class TunnelFlightVectorEnv(VectorEnv):
             self._reset_row(i)
         self._elapsed[:] = 0
         self._needs_reset[:] = False
-        dyn.observe_batch(self._states, self._params, self._refps, self._obs, self._infos)
-        return self._obs.copy(), self._make_infos(self._infos.copy())
+        obs, buf = self._new_buffers()
+        dyn.observe_batch(self._states, self._params, self._refps, obs, buf)
+        return obs, self._make_infos(buf)
+
+    def _new_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh observation and info-row arrays for the kernel to fill: what a step
+        returns is then the caller's own, with no copy (the kernel writes every entry
+        that is read)."""
+        return (np.empty((self.num_envs, self.obs_layout.size), dtype=np.float32),
+                np.empty((self.num_envs, dyn.INFO_SIZE)))
 
     def _reset_row(self, i: int) -> None:
         key, state, refp = draw_episode(self.config, self._rngs[i])
@@ -134,9 +140,9 @@ class TunnelFlightVectorEnv(VectorEnv):
         self._active[resets] = 0
         kernel = (dyn.step_batch_parallel if self.num_envs >= PARALLEL_MIN_ENVS
                   else dyn.step_batch_masked)
+        obs, buf = self._new_buffers()
         kernel(self._states, self._params, self._refps, self._actions, self._keys,
-               self._obs, self._infos, self._active)
-        buf = self._infos.copy()
+               obs, buf, self._active)
         active = self._active.astype(bool)
         terminated = (buf[:, dyn.I_TERM] != 0.0) & active
         self._elapsed += 1
@@ -147,7 +153,7 @@ class TunnelFlightVectorEnv(VectorEnv):
             truncated = (self._elapsed >= self.max_episode_steps) & ~terminated & active
         self._needs_reset = terminated | truncated
         rewards = buf[:, dyn.I_REWARD].copy()
-        return self._obs.copy(), rewards, terminated, truncated, self._make_infos(buf)
+        return obs, rewards, terminated, truncated, self._make_infos(buf)
 
     def _make_infos(self, buf: np.ndarray) -> dict[str, Any]:
         """Vector-convention info (arrays over envs, all masks True) from the info rows."""
