@@ -53,8 +53,10 @@ from tunnel_env.scenarios import (
     sphere_center,
 )
 
-# Fast-math flags of the hot path: FMA contraction and reciprocal multiplication only
-# (no reassociation, no NaN/inf assumptions), so sums keep their written order.
+# Fast-math flags of the hot path: FMA contraction and reciprocal multiplication only,
+# so sums keep their written order. (Adding "reassoc" was measured 7 % faster but made
+# freshly compiled and cache-loaded code disagree in the last bits; no NaN/inf flags,
+# since the loss-of-control test relies on isfinite.)
 _FM = {"contract", "arcp"}
 
 # ---- state row ------------------------------------------------------------------------
@@ -527,35 +529,41 @@ def _clearances(s, P_):
 
 
 @njit(cache=True)
+def _sinusoid_start(refp, j, t):
+    """(sin, cos) of Case I axis j's phase at t, as ``ref_position`` computes it."""
+    th = 2.0 * math.pi / refp[R_PERIOD + j] * t + refp[R_PHASE + j]
+    return math.sin(th), math.cos(th)
+
+
+@njit(cache=True)
 def _bounding_lookahead(refp, P_, t, px, py, pz, obs):
     """Case I look-ahead rows p_ref(t + i dt) - p, sin(a + i b) by rotation recurrence
     (error ~1e-15 per row against direct evaluation). Row 0 is ``ref_position``'s
-    arithmetic exactly, so it is returned as the reference position at t."""
+    arithmetic exactly, so it is returned as the reference position at t. The three
+    axes' recurrences run in one loop: they are independent chains, so they overlap."""
     ctrl_dt = P_[P_CTRLDT]
     look = int(P_[P_LOOK])
-    rx = ry = rz = 0.0
-    for j in range(3):
-        w = 2.0 * math.pi / refp[R_PERIOD + j]
-        th = w * t + refp[R_PHASE + j]
-        sn, cs = math.sin(th), math.cos(th)
-        sd, cd = P_[P_LOOKSIN + j], P_[P_LOOKCOS + j]
-        amp = refp[R_AMP + j]
-        base = refp[R_BASE + j]
-        pj = px if j == 0 else (py if j == 1 else pz)
-        for i in range(look + 1):
-            v = base
-            if j == 0:
-                v += refp[R_SPEED] * (t + i * ctrl_dt)
-            v += amp * sn
-            if i == 0:
-                if j == 0:
-                    rx = v
-                elif j == 1:
-                    ry = v
-                else:
-                    rz = v
-            obs[27 + 3 * i + j] = v - pj
-            sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+    sx, cx = _sinusoid_start(refp, 0, t)
+    sy, cy = _sinusoid_start(refp, 1, t)
+    sz, cz = _sinusoid_start(refp, 2, t)
+    dsx, dcx = P_[P_LOOKSIN], P_[P_LOOKCOS]
+    dsy, dcy = P_[P_LOOKSIN + 1], P_[P_LOOKCOS + 1]
+    dsz, dcz = P_[P_LOOKSIN + 2], P_[P_LOOKCOS + 2]
+    ax, ay, az = refp[R_AMP], refp[R_AMP + 1], refp[R_AMP + 2]
+    bx, by, bz = refp[R_BASE], refp[R_BASE + 1], refp[R_BASE + 2]
+    speed = refp[R_SPEED]
+    rx = bx + speed * t + ax * sx
+    ry = by + ay * sy
+    rz = bz + az * sz
+    for i in range(look + 1):
+        vx = bx + speed * (t + i * ctrl_dt)
+        vx += ax * sx
+        obs[27 + 3 * i] = vx - px
+        obs[28 + 3 * i] = (by + ay * sy) - py
+        obs[29 + 3 * i] = (bz + az * sz) - pz
+        sx, cx = sx * dcx + cx * dsx, cx * dcx - sx * dsx
+        sy, cy = sy * dcy + cy * dsy, cy * dcy - sy * dsy
+        sz, cz = sz * dcz + cz * dsz, cz * dcz - sz * dsz
     return rx, ry, rz
 
 
