@@ -280,32 +280,23 @@ def _motor(i, thrust, base, mx, my, mz, tmax, alpha):
     return thrust + alpha * (cmd - thrust)
 
 
-@njit(cache=True)
-def _aero_params(P_):
-    """The parameters :func:`_rotor_aero` reads, as a tuple (see there)."""
-    return (P_[P_ARMD], P_[P_H], P_[P_W], P_[P_CAP], P_[P_CAPTHR], P_[P_CO], P_[P_CORANGE], P_[P_SW], P_[P_SWRANGE], P_[P_R], P_[P_GE], P_[P_A1], P_[P_A2], P_[P_CE], P_[P_COGAIN], P_[P_SWAL], P_[P_SWBL], P_[P_SWAV], P_[P_SWBV], P_[P_SWMAXL], P_[P_SWMAXV], P_[P_KM])
-
-
 @njit(cache=True, fastmath=_FM, inline="always")
 def _rotor_aero(i, thrust, sl, sv, py, pz, r10, r11, r12, r20, r21, r22, rim_z, rim_y,
-                pa, key, ctr, acc):
+                P_, key, ctr, acc):
     """Rotor i's clearances, proximity effects and sidewall noise in one substep.
 
-    ``pa`` is :func:`_aero_params` (a tuple, not the parameter array: passing an array
-    into this inlined helper costs a reference-count increment and decrement per
-    substep). ``acc`` carries the running sums (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil,
+    ``acc`` carries the running sums (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil,
     f_corner, sw_y, sw_z, co_y, co_z, c_g, c_c, c_l, c_r) and is returned updated, in
     the same order of additions for every rotor (so results do not depend on how the
     compiler inlines this). Also returns the rotor's new sidewall OU pair (sl, sv).
     """
     (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, sw_y, sw_z, co_y, co_z,
      c_g, c_c, c_l, c_r) = acc
-    (p_armd, p_h, p_w, p_cap, p_capthr, p_co, p_corange, p_sw, p_swrange, p_r, p_ge, p_a1, p_a2, p_ce, p_cogain, p_swal, p_swbl, p_swav, p_swbv, p_swmaxl, p_swmaxv, p_km) = pa
-    d = p_armd
-    height, width = p_h, p_w
-    cap, thr = p_cap, p_capthr
-    crange = p_corange
-    swrange = p_swrange
+    d = P_[P_ARMD]
+    height, width = P_[P_H], P_[P_W]
+    cap, thr = P_[P_CAP], P_[P_CAPTHR]
+    crange = P_[P_CORANGE]
+    swrange = P_[P_SWRANGE]
     bxi = d * ARM_SIGN_X[i]
     byi = d * ARM_SIGN_Y[i]
     hy = py + r10 * bxi + r11 * byi
@@ -318,24 +309,24 @@ def _rotor_aero(i, thrust, sl, sv, py, pz, r10, r11, r12, r20, r21, r22, rim_z, 
     c_c = min(c_c, dc)
     c_l = min(c_l, dl)
     c_r = min(c_r, dr)
-    rad = p_r
+    rad = P_[P_R]
     r2 = rad * rad
-    inc_g = ground_increment_nb(hz, r2, thr, cap) if p_ge > 0.0 else 0.0
-    inc_c = (ceiling_increment_nb(height - hz, r2 * 1e4, p_a1, p_a2, thr, cap)
-             if p_ce > 0.0 else 0.0)
+    inc_g = ground_increment_nb(hz, r2, thr, cap) if P_[P_GE] > 0.0 else 0.0
+    inc_c = (ceiling_increment_nb(height - hz, r2 * 1e4, P_[P_A1], P_[P_A2], thr, cap)
+             if P_[P_CE] > 0.0 else 0.0)
     dwall = min(dl, dr)
-    corner = p_co > 0.0 and dwall <= crange and min(dg, dc) <= crange
-    k = p_cogain if corner else 1.0
-    if p_sw > 0.0 and dwall < swrange:
+    corner = P_[P_CO] > 0.0 and dwall <= crange and min(dg, dc) <= crange
+    k = P_[P_COGAIN] if corner else 1.0
+    if P_[P_SW] > 0.0 and dwall < swrange:
         # The rotor's OU pair advances only while the rotor is in range: out of range
         # it has no effect, and a frozen stationary OU value is still a stationary draw.
         n0 = innovation(key, ctr)
         n1 = innovation(key, ctr + np.uint64(1))
-        sl = p_swal * sl + p_swbl * n0
-        sv = p_swav * sv + p_swbv * n1
+        sl = P_[P_SWAL] * sl + P_[P_SWBL] * n0
+        sv = P_[P_SWAV] * sv + P_[P_SWBV] * n1
         strength = 1.0 - max(dwall, 0.0) / swrange
-        maxl = p_swmaxl
-        maxv = p_swmaxv
+        maxl = P_[P_SWMAXL]
+        maxv = P_[P_SWMAXV]
         fl = strength * _clip(0.5 * maxl + sl, 0.0, maxl)
         # Lateral pull points towards the nearer wall: -y for wall_left, +y for right.
         fy_w = k * (fl if dl > dr else -fl)
@@ -361,7 +352,7 @@ def _rotor_aero(i, thrust, sl, sv, py, pz, r10, r11, r12, r20, r21, r22, rim_z, 
     fzb += delivered
     tx += byi * delivered
     ty -= bxi * delivered
-    tz += SPIN_SIGN[i] * p_km * thrust
+    tz += SPIN_SIGN[i] * P_[P_KM] * thrust
     return (sl, sv, (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, sw_y, sw_z,
                      co_y, co_z, c_g, c_c, c_l, c_r))
 
@@ -393,7 +384,6 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     wind_on = P_[P_WIND] > 0.0
     wa, wb, wmax = P_[P_WINDA], P_[P_WINDB], P_[P_WINDMAX]
     nsub = int(P_[P_NSUB])
-    pa = _aero_params(P_)
 
     px, py, pz = s[S_POS], s[S_POS + 1], s[S_POS + 2]
     vx, vy, vz = s[S_VEL], s[S_VEL + 1], s[S_VEL + 2]
@@ -468,13 +458,13 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
         acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, f7, f8, f10, f11,
                pz - ez, height - pz - ez, py - ey, width - py - ey)
         l0, v0, acc = _rotor_aero(0, t0, l0, v0, py, pz, r10, r11, r12, r20, r21, r22,
-                                  rim_z, rim_y, pa, key, ctr + np.uint64(3), acc)
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(3), acc)
         l1, v1, acc = _rotor_aero(1, t1, l1, v1, py, pz, r10, r11, r12, r20, r21, r22,
-                                  rim_z, rim_y, pa, key, ctr + np.uint64(5), acc)
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(5), acc)
         l2, v2, acc = _rotor_aero(2, t2, l2, v2, py, pz, r10, r11, r12, r20, r21, r22,
-                                  rim_z, rim_y, pa, key, ctr + np.uint64(7), acc)
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(7), acc)
         l3, v3, acc = _rotor_aero(3, t3, l3, v3, py, pz, r10, r11, r12, r20, r21, r22,
-                                  rim_z, rim_y, pa, key, ctr + np.uint64(9), acc)
+                                  rim_z, rim_y, P_, key, ctr + np.uint64(9), acc)
         (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, f7, f8, f10, f11,
          c_g, c_c, c_l, c_r) = acc
         # Increments act along the body thrust axis (third column of R).
