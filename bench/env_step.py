@@ -1,6 +1,6 @@
 """Step throughput of TunnelFlight-v0 against Pendulum-v1, and of the vector env.
 
-    python bench/env_step.py [--repeats 7] [--steps 20000] [--vec-steps 200]
+    python bench/env_step.py [--repeats 7] [--steps 20000] [--vec-steps 200] [--vector-only]
 
 Both single envs are made with ``gym.make`` (same wrappers: TimeLimit, OrderEnforcing,
 PassiveEnvChecker). Pendulum gets a zero action; TunnelFlight (all effects on, the
@@ -86,14 +86,8 @@ def time_vector(num_envs: int, steps: int, repeats: int) -> tuple[float, float, 
     return statistics.median(rates), statistics.median(cpus), terms / (repeats * steps * num_envs)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--steps", type=int, default=20000)
-    ap.add_argument("--vec-steps", type=int, default=200)
-    ap.add_argument("--num-envs", type=int, nargs="*", default=[1, 64, 1024, 4096])
-    args = ap.parse_args()
-
+def single_env_comparison(args) -> None:
+    """TunnelFlight-v0 against Pendulum-v1, one step through gym.make, alternating repeats."""
     tf, pend = [], []
     for _ in range(args.repeats):
         pend.append(time_single("Pendulum-v1", args.steps))
@@ -110,6 +104,10 @@ def main() -> None:
           f"CPU {t_cpu / p_cpu:.2f}x (target <= 2x)")
     ratios = [p[0] / t[0] for p, t in zip(pend, tf, strict=True)]
     print(f"  per-repeat wall ratios: {', '.join(f'{r:.2f}' for r in ratios)}")
+
+
+def vector_env_rates(args) -> None:
+    """The native vector env at each of ``args.num_envs``."""
     print(f"numba threading layer (set NUMBA_THREADING_LAYER to choose): "
           f"{numba.config.THREADING_LAYER}, threads {numba.get_num_threads()}")
     for n in args.num_envs:
@@ -119,6 +117,19 @@ def main() -> None:
             print(f"  layer in use: {numba.threading_layer()}")
         print(f"vector env {n:5d} envs: {rate:12.0f} env-steps/s wall, {cpu:6.2f} us CPU per "
               f"env-step (all threads), terminations per env-step {term:.4f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--vec-steps", type=int, default=200)
+    ap.add_argument("--num-envs", type=int, nargs="*", default=[1, 64, 1024, 4096])
+    ap.add_argument("--vector-only", action="store_true", help="skip the single-env comparison")
+    args = ap.parse_args()
+    if not args.vector_only:
+        single_env_comparison(args)
+    vector_env_rates(args)
 
 
 if __name__ == "__main__":

@@ -3,9 +3,10 @@
 numba compiles on first use and caches the machine code (``cache=True``). The eval's
 worker processes and every later run load that cache, so a kernel whose fresh and
 cached builds disagree would make the same seed give different episodes depending on
-whether the cache was warm. It happened once (a 22-entry parameter tuple passed into
-an inlined helper), and no in-process test can see it: this one runs two interpreters
-on one empty cache folder, the first compiling, the second loading.
+whether the cache was warm. It happened twice while tuning the kernel (the "reassoc"
+fast-math flag; a 22-entry parameter tuple passed into an inlined helper), and no
+in-process test can see it: this one runs two interpreters on one empty cache folder,
+the first compiling, the second loading.
 """
 
 from __future__ import annotations
