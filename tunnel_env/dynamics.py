@@ -362,8 +362,8 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     """Run the control step's physics substeps on state row s (see the module doc).
 
     The state is loaded into locals once and written back once: inside the loop there
-    are no memory stores, so the compiler keeps the state and the parameters in
-    registers (the array version spent about a fifth of its time reloading them).
+    are no memory stores, so the compiler need not reload state or parameters after
+    each store (measured 7-12 % faster than the same substep on the state array).
     Adds the summed effect forces to ``forces``; returns (substeps done, collided,
     closest-surface index at the collision).
     """
