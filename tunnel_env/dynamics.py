@@ -100,21 +100,20 @@ _P_NAMES = (
     "yawrate_lim", "width", "height", "length", "ge_on", "ce_on", "sw_on", "co_on",
     "wind_on", "a1", "a2cm", "cap", "sw_maxlat", "sw_stdlat", "sw_maxvert", "sw_stdvert",
     "sw_range", "sw_tau", "co_gain", "co_range", "wind_max", "wind_std", "wind_tau", "dt",
-    "nsub", "ctrl_dt", "look", "sphere_r", "rew_scale", "min_clear", "max_tilt",
+    "nsub", "ctrl_dt", "look", "sphere_r", "rew_scale", "min_clear", "cos_max_tilt",
     "max_speed", "task", "bx", "by", "bz", "unsafe",
     # derived once here so the hot loop does no exp/sqrt of constants
     "motor_alpha", "wind_a", "wind_b", "sw_al", "sw_bl", "sw_av", "sw_bv", "cap_thr",
-    "cos_max_tilt", "look_sin_x", "look_sin_y", "look_sin_z", "look_cos_x", "look_cos_y",
-    "look_cos_z",
+    "look_sin_x", "look_sin_y", "look_sin_z", "look_cos_x", "look_cos_y", "look_cos_z",
 )
 P = {name: i for i, name in enumerate(_P_NAMES)}
 (P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARMD, P_R, P_KM, P_TMAX, P_TAUM, P_TILT, P_ACCXY,
  P_ACCZ, P_YAWACC, P_KP, P_KI, P_KD, P_YAWKP, P_INTLIM, P_YAWRLIM, P_W, P_H, P_LEN,
  P_GE, P_CE, P_SW, P_CO, P_WIND, P_A1, P_A2, P_CAP, P_SWMAXL, P_SWSTDL, P_SWMAXV,
  P_SWSTDV, P_SWRANGE, P_SWTAU, P_COGAIN, P_CORANGE, P_WINDMAX, P_WINDSTD, P_WINDTAU,
- P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_MAXTILT, P_MAXSPEED,
+ P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_COSMAXTILT, P_MAXSPEED,
  P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE, P_MALPHA, P_WINDA, P_WINDB, P_SWAL, P_SWBL, P_SWAV,
- P_SWBV, P_CAPTHR, P_COSMAXTILT, P_LOOKSIN, _, _, P_LOOKCOS, _, _) = range(len(_P_NAMES))
+ P_SWBV, P_CAPTHR, P_LOOKSIN, _, _, P_LOOKCOS, _, _) = range(len(_P_NAMES))
 PARAM_SIZE = len(_P_NAMES)
 
 
@@ -145,7 +144,7 @@ def pack_params(config) -> np.ndarray:
         "dt": c.physics_dt_s, "nsub": float(c.n_substeps), "ctrl_dt": c.control_dt_s,
         "look": float(c.lookahead_steps), "sphere_r": c.sphere_radius_m,
         "rew_scale": c.reward_length_scale_m, "min_clear": c.min_clearance_m,
-        "max_tilt": c.max_tilt_rad, "max_speed": c.max_speed_mps,
+        "cos_max_tilt": math.cos(c.max_tilt_rad), "max_speed": c.max_speed_mps,
         "task": float(TASK_CODE[c.task]), "bx": c.body_half_extents_m[0],
         "by": c.body_half_extents_m[1], "bz": c.body_half_extents_m[2],
         "unsafe": c.unsafe_clearance_m,
@@ -157,7 +156,6 @@ def pack_params(config) -> np.ndarray:
     v["wind_a"], v["wind_b"] = ou_coeffs(dt, c.wind_time_constant_s, c.wind_std_mps2)
     v["sw_al"], v["sw_bl"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_lateral_n)
     v["sw_av"], v["sw_bv"] = ou_coeffs(dt, c.sidewall_time_constant_s, c.sidewall_std_vertical_n)
-    v["cos_max_tilt"] = math.cos(c.max_tilt_rad)
     # Case I look-ahead: rotation by one control period of each sinusoid (the periods are
     # configuration constants, copied into every episode's reference row).
     for axis, period in zip("xyz", c.bounding_period_s, strict=True):
@@ -286,9 +284,8 @@ def _rotor_aero(i, thrust, sl, sv, py, pz, r10, r11, r12, r20, r21, r22, rim_z, 
     """Rotor i's clearances, proximity effects and sidewall noise in one substep.
 
     ``acc`` carries the running sums (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil,
-    f_corner, sw_y, sw_z, co_y, co_z, c_g, c_c, c_l, c_r) and is returned updated, in
-    the same order of additions for every rotor (so results do not depend on how the
-    compiler inlines this). Also returns the rotor's new sidewall OU pair (sl, sv).
+    f_corner, sw_y, sw_z, co_y, co_z, c_g, c_c, c_l, c_r) and is returned updated, each
+    sum added to in rotor order, as the loop this replaced did. Also returns the rotor's new sidewall OU pair (sl, sv).
     """
     (fzb, tx, ty, tz, swy, swz, f_ground, f_ceil, f_corner, sw_y, sw_z, co_y, co_z,
      c_g, c_c, c_l, c_r) = acc
