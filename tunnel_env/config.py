@@ -53,13 +53,19 @@ class TunnelFlightConfig:
     accel_limit_z_mps2: float = 3.0  # assumption
     yaw_accel_limit_radps2: float = 1.0  # assumption, within the rotors' yaw authority
 
-    # ---- inner loop (paper §VI-B: thrust and attitude PID), at physics rate -----------
-    att_kp_nm_per_rad: float = 14.4  # assumption: omega_n = 12 rad/s with I = 0.1
-    att_ki_nm_per_rad_s: float = 2.0  # assumption
-    att_kd_nms_per_rad: float = 2.16  # assumption: zeta = 0.9
-    yaw_rate_kp_nms_per_rad: float = 1.0  # assumption
+    # ---- inner loop (paper §VI-B: thrust and attitude control), at physics rate -------
+    # Cascaded angle -> rate loop with a thrust-priority mixer (docs/model.md §3).
+    att_angle_gain_1ps: float = 8.0  # assumption: angle loop, rate per rad of error near 0
+    att_angle_accel_radps2: float = 10.0  # assumption: braking budget of the sqrt angle loop (half the rotors' ~20 rad/s^2 at hover)
+    att_rate_limit_radps: float = 4.0  # assumption: roll/pitch rate command limit
+    att_rate_gain_1ps: float = 25.0  # assumption: rate loop bandwidth (zeta ~0.7 with 20 ms motor lag)
+    att_rate_ki_1ps2: float = 20.0  # assumption: rate-loop integral gain
+    att_integral_limit_rad: float = 0.1  # assumption: anti-windup bound of the rate integral
+    att_torque_limit_nm: float = 2.0  # assumption: roll/pitch torque limit (~ the rotors' authority at hover)
+    yaw_angle_gain_1ps: float = 2.0  # assumption: yaw hold, rate per rad of yaw error near 0
+    yaw_angle_accel_radps2: float = 0.5  # assumption: braking budget of the sqrt yaw loop
+    yaw_rate_kp_nms_per_rad: float = 1.0  # assumption: yaw-rate loop torque per rad/s
     yaw_rate_limit_radps: float = 2.0  # assumption: integrated yaw-rate reference is clipped
-    att_integral_limit_rad_s: float = 0.5  # assumption: anti-windup bound of the PID integral
 
     # ---- tunnel (assumption: the paper gives no dimensions) ---------------------------
     tunnel_width_m: float = 2.0  # walls at y = 0 and y = width
@@ -123,15 +129,17 @@ class TunnelFlightConfig:
             "hover_clearance_m", "thrust_ratio_cap", "proximity_hold_s", "yaw_moment_coeff_m",
             "proximity_transition_s",
             "proximity_wall_center_m", "proximity_floor_center_m", "yaw_rate_limit_radps",
+            "att_angle_gain_1ps", "att_angle_accel_radps2", "att_rate_limit_radps",
+            "att_rate_gain_1ps", "att_torque_limit_nm", "yaw_angle_gain_1ps",
+            "yaw_angle_accel_radps2",
         ):
             _check_positive(name, getattr(self, name))
         for name in (
-            "motor_time_constant_s", "att_kp_nm_per_rad",
-            "att_ki_nm_per_rad_s", "att_kd_nms_per_rad", "yaw_rate_kp_nms_per_rad",
+            "motor_time_constant_s", "att_rate_ki_1ps2", "yaw_rate_kp_nms_per_rad",
             "ceiling_a2_cm", "sidewall_max_lateral_n", "sidewall_std_lateral_n",
             "sidewall_max_vertical_n", "sidewall_std_vertical_n", "sidewall_range_m",
             "corner_range_m", "wind_max_mps2", "wind_std_mps2", "sphere_speed_mps",
-            "min_clearance_m", "start_x_m", "proximity_speed_mps", "att_integral_limit_rad_s",
+            "min_clearance_m", "start_x_m", "proximity_speed_mps", "att_integral_limit_rad",
             "proximity_first_hold_s",
         ):
             _check_nonnegative(name, getattr(self, name))
@@ -145,6 +153,11 @@ class TunnelFlightConfig:
             raise ValueError(f"corner_gain must be >= 1, got {self.corner_gain}")
         if not (0.0 < self.tilt_limit_rad < math.pi / 2):
             raise ValueError(f"tilt_limit_rad must be in (0, pi/2), got {self.tilt_limit_rad}")
+        if self.accel_limit_z_mps2 >= self.gravity_mps2:
+            raise ValueError(
+                f"accel_limit_z_mps2 must be < gravity_mps2={self.gravity_mps2} (the thrust "
+                f"vector must point up), got {self.accel_limit_z_mps2}"
+            )
         if self.thrust_to_weight <= 1.0:
             raise ValueError(f"thrust_to_weight must be > 1 to hover, got {self.thrust_to_weight}")
         ratio = self.control_dt_s / self.physics_dt_s

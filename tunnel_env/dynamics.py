@@ -7,12 +7,12 @@ N = 1 (serially); the vector env calls :func:`step_batch_parallel` (numba ``pran
 Both run the same :func:`_step_one`, so a sub-env equals a single env bit for bit.
 
 Per physics substep (dt = physics_dt_s), inputs held constant over the substep (ZOH):
- 1. inner loop (paper §VI-B): a = clip(action) * accel_limits; collective thrust
-    T = m (g + a_z) / (cos(roll) cos(pitch)); pitch_des = (a_x cos psi + a_y sin psi) / g,
-    roll_des = (a_x sin psi - a_y cos psi) / g, clipped to tilt_limit_rad; PID on roll and
-    pitch to torques; yaw torque = I_z psi_dd + k (r_ref - r) with r_ref the integrated
-    yaw-acceleration command; X mixer to four thrusts clipped to [0, T_max]; first-order
-    motor lag (exact exponential step) towards them. No feedback of measured acceleration.
+ 1. inner loop (paper §VI-B; tunnel_env/inner_loop.py): a = clip(action) * accel_limits;
+    thrust vector m (a_x, a_y, g + a_z) with its horizontal part shrunk to the per-axis
+    tilt limits; attitude target from it and the held yaw reference; cascaded angle
+    (square-root) -> rate loop to torques; collective m (g + a_z) / cos(tilt);
+    thrust-priority mixer to four thrusts in [0, T_max]; first-order motor lag (exact
+    exponential step) towards them. No feedback of measured acceleration.
  2. noise: wind and sidewall Ornstein-Uhlenbeck states advance with counter-based,
     standardised-uniform innovations (see tunnel_env/noise.py).
  3. aero per rotor: thrust_i x (1 + (ground ratio - 1) + (ceiling ratio - 1)), sidewall pull
@@ -30,6 +30,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from tunnel_env import inner_loop as il
 from tunnel_env.aero import ceiling_increment_nb, ground_increment_nb
 from tunnel_env.geometry import (
     ARM_SIGN_X,
@@ -62,7 +63,7 @@ _FM = {"contract", "arcp"}
 # ---- state row ------------------------------------------------------------------------
 S_POS, S_VEL, S_QUAT, S_OMEGA = 0, 3, 6, 10
 S_ROTOR = 13  # 4 rotor thrusts (N)
-S_INT = 17  # 2 attitude-PID integrals (roll, pitch), rad s
+S_INT = 17  # 2 rate-loop integrals (body x, y), rad
 S_YAWREF = 19  # yaw-rate reference, rad/s
 S_WIND = 20  # 3 wind OU states, m/s^2
 S_SIDE = 23  # 8 sidewall OU states (rotor i: lateral 23+2i, vertical 24+2i), N
@@ -71,6 +72,7 @@ S_LASTA = 32  # 4 last clipped action
 S_EPCOST = 36  # running episode cost
 S_STEP = 37  # control steps since reset
 S_DONE = 38  # 1 once terminated
+S_YAWANG = 39  # yaw-angle reference psi_r, rad (integral of the yaw-rate reference)
 STATE_SIZE = 40
 
 # ---- info row -------------------------------------------------------------------------
@@ -96,24 +98,26 @@ TERMINATIONS = (None, "collision", "loss_of_control", "left_tunnel")
 # ---- parameter vector ------------------------------------------------------------------
 _P_NAMES = (
     "mass", "g", "ixx", "iyy", "izz", "arm_diag", "radius", "km", "tmax", "tau_m",
-    "tilt_lim", "acc_xy", "acc_z", "yaw_acc", "kp", "ki", "kd", "yaw_kp", "int_lim",
-    "yawrate_lim", "width", "height", "length", "ge_on", "ce_on", "sw_on", "co_on",
+    "tilt_lim", "acc_xy", "acc_z", "yaw_acc", "k_ang", "a_ang", "rate_lim", "k_rate",
+    "ki_rate", "int_lim", "tau_lim", "k_yaw", "a_yaw", "yaw_kp", "yawrate_lim", "width", "height", "length", "ge_on", "ce_on", "sw_on", "co_on",
     "wind_on", "a1", "a2cm", "cap", "sw_maxlat", "sw_stdlat", "sw_maxvert", "sw_stdvert",
     "sw_range", "sw_tau", "co_gain", "co_range", "wind_max", "wind_std", "wind_tau", "dt",
     "nsub", "ctrl_dt", "look", "sphere_r", "rew_scale", "min_clear", "cos_max_tilt",
     "max_speed", "task", "bx", "by", "bz", "unsafe",
     # derived once here so the hot loop does no exp/sqrt of constants
     "motor_alpha", "wind_a", "wind_b", "sw_al", "sw_bl", "sw_av", "sw_bv", "cap_thr",
-    "look_sin_x", "look_sin_y", "look_sin_z", "look_cos_x", "look_cos_y", "look_cos_z",
+    "look_sin_x", "look_sin_y", "look_sin_z", "look_cos_x", "look_cos_y", "look_cos_z", "tan_tilt", "sin_tilt", "cos_tilt",
 )
 P = {name: i for i, name in enumerate(_P_NAMES)}
 (P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARMD, P_R, P_KM, P_TMAX, P_TAUM, P_TILT, P_ACCXY,
- P_ACCZ, P_YAWACC, P_KP, P_KI, P_KD, P_YAWKP, P_INTLIM, P_YAWRLIM, P_W, P_H, P_LEN,
+ P_ACCZ, P_YAWACC, P_KANG, P_AANG, P_RATELIM, P_KRATE, P_KIRATE, P_INTLIM, P_TAULIM,
+ P_KYAW, P_AYAW, P_YAWKP, P_YAWRLIM, P_W, P_H, P_LEN,
  P_GE, P_CE, P_SW, P_CO, P_WIND, P_A1, P_A2, P_CAP, P_SWMAXL, P_SWSTDL, P_SWMAXV,
  P_SWSTDV, P_SWRANGE, P_SWTAU, P_COGAIN, P_CORANGE, P_WINDMAX, P_WINDSTD, P_WINDTAU,
  P_DT, P_NSUB, P_CTRLDT, P_LOOK, P_SPHR, P_REWSCALE, P_MINCLR, P_COSMAXTILT, P_MAXSPEED,
  P_TASK, P_BX, P_BY, P_BZ, P_UNSAFE, P_MALPHA, P_WINDA, P_WINDB, P_SWAL, P_SWBL, P_SWAV,
- P_SWBV, P_CAPTHR, P_LOOKSIN, _, _, P_LOOKCOS, _, _) = range(len(_P_NAMES))
+ P_SWBV, P_CAPTHR, P_LOOKSIN, _, _, P_LOOKCOS, _, _, P_TANTILT, P_SINTILT,
+ P_COSTILT) = range(len(_P_NAMES))
 PARAM_SIZE = len(_P_NAMES)
 
 
@@ -127,10 +131,12 @@ def pack_params(config) -> np.ndarray:
         "km": c.yaw_moment_coeff_m, "tmax": c.rotor_thrust_max_n,
         "tau_m": c.motor_time_constant_s, "tilt_lim": c.tilt_limit_rad,
         "acc_xy": c.accel_limit_xy_mps2, "acc_z": c.accel_limit_z_mps2,
-        "yaw_acc": c.yaw_accel_limit_radps2, "kp": c.att_kp_nm_per_rad,
-        "ki": c.att_ki_nm_per_rad_s, "kd": c.att_kd_nms_per_rad,
-        "yaw_kp": c.yaw_rate_kp_nms_per_rad, "int_lim": c.att_integral_limit_rad_s,
-        "yawrate_lim": c.yaw_rate_limit_radps, "width": c.tunnel_width_m,
+        "yaw_acc": c.yaw_accel_limit_radps2, "k_ang": c.att_angle_gain_1ps,
+        "a_ang": c.att_angle_accel_radps2, "rate_lim": c.att_rate_limit_radps,
+        "k_rate": c.att_rate_gain_1ps, "ki_rate": c.att_rate_ki_1ps2,
+        "int_lim": c.att_integral_limit_rad, "tau_lim": c.att_torque_limit_nm,
+        "k_yaw": c.yaw_angle_gain_1ps, "a_yaw": c.yaw_angle_accel_radps2,
+        "yaw_kp": c.yaw_rate_kp_nms_per_rad, "yawrate_lim": c.yaw_rate_limit_radps, "width": c.tunnel_width_m,
         "height": c.tunnel_height_m, "length": c.tunnel_length_m,
         "ge_on": float(c.ground_effect), "ce_on": float(c.ceiling_effect),
         "sw_on": float(c.sidewall_effect), "co_on": float(c.corner_effect),
@@ -162,6 +168,9 @@ def pack_params(config) -> np.ndarray:
         w = 2.0 * math.pi / period
         v[f"look_sin_{axis}"] = math.sin(w * c.control_dt_s)
         v[f"look_cos_{axis}"] = math.cos(w * c.control_dt_s)
+    v["tan_tilt"] = math.tan(c.tilt_limit_rad)
+    v["sin_tilt"] = math.sin(c.tilt_limit_rad)
+    v["cos_tilt"] = math.cos(c.tilt_limit_rad)
     out = np.empty(PARAM_SIZE)
     for name, i in P.items():
         out[i] = v[name]
@@ -271,14 +280,6 @@ def _clip(x, lo, hi):
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
-def _motor(i, thrust, base, mx, my, mz, tmax, alpha):
-    """Rotor i: X-mixer command (clipped to [0, T_max]) and one exact motor-lag step."""
-    cmd = base + ARM_SIGN_Y[i] * mx - ARM_SIGN_X[i] * my + SPIN_SIGN[i] * mz
-    cmd = _clip(cmd, 0.0, tmax)
-    return thrust + alpha * (cmd - thrust)
-
-
-@njit(cache=True, fastmath=_FM, inline="always")
 def _rotor_aero(i, thrust, sl, sv, py, pz, r10, r11, r12, r20, r21, r22, rim_z, rim_y,
                 P_, key, ctr, acc):
     """Rotor i's clearances, proximity effects and sidewall noise in one substep.
@@ -371,11 +372,13 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     gx, gy, gz = (izz - iyy) * jx, (ixx - izz) * jy, (iyy - ixx) * jz
     d, rad, km, tmax = P_[P_ARMD], P_[P_R], P_[P_KM], P_[P_TMAX]
     width, height = P_[P_W], P_[P_H]
-    tilt = P_[P_TILT]
-    inv_g = 1.0 / g
+    tan_t, sin_t, cos_t = P_[P_TANTILT], P_[P_SINTILT], P_[P_COSTILT]
     lim = P_[P_INTLIM]
     yrl = P_[P_YAWRLIM]
-    kp, ki, kd, yaw_kp = P_[P_KP], P_[P_KI], P_[P_KD], P_[P_YAWKP]
+    k_ang, a_ang, rate_lim = P_[P_KANG], P_[P_AANG], P_[P_RATELIM]
+    k_rate, ki_rate, tau_lim = P_[P_KRATE], P_[P_KIRATE], P_[P_TAULIM]
+    k_yaw, a_yaw, yaw_kp = P_[P_KYAW], P_[P_AYAW], P_[P_YAWKP]
+    fz = g + az_cmd  # > 0: the config keeps accel_limit_z below g
     alpha = P_[P_MALPHA]
     bx, by, bz = P_[P_BX], P_[P_BY], P_[P_BZ]
     wind_on = P_[P_WIND] > 0.0
@@ -387,7 +390,7 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     qw, qx, qy, qz = s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3]
     wx, wy, wz = s[S_OMEGA], s[S_OMEGA + 1], s[S_OMEGA + 2]
     t0, t1, t2, t3 = s[S_ROTOR], s[S_ROTOR + 1], s[S_ROTOR + 2], s[S_ROTOR + 3]
-    int_r, int_p, yaw_ref = s[S_INT], s[S_INT + 1], s[S_YAWREF]
+    int_x, int_y, yaw_rate_ref, yaw_ref = s[S_INT], s[S_INT + 1], s[S_YAWREF], s[S_YAWANG]
     ox, oy, oz = s[S_WIND], s[S_WIND + 1], s[S_WIND + 2]
     l0, v0, l1, v1 = s[S_SIDE], s[S_SIDE + 1], s[S_SIDE + 2], s[S_SIDE + 3]
     l2, v2, l3, v3 = s[S_SIDE + 4], s[S_SIDE + 5], s[S_SIDE + 6], s[S_SIDE + 7]
@@ -399,36 +402,37 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     done = 0
     for sub in range(nsub):
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_from_quat(qw, qx, qy, qz)
-        # ZYX angles from R: roll = atan2(r21, r22), pitch = asin(-r20); the yaw enters
-        # only through (cos psi, sin psi) = heading of body x projected on the ground.
-        roll = math.atan2(r21, r22)
-        pitch = math.asin(_clip(-r20, -1.0, 1.0))
-        hn = math.sqrt(r00 * r00 + r10 * r10)
-        cy, sy = (r00 / hn, r10 / hn) if hn > 1e-9 else (1.0, 0.0)
 
-        # ---- 1. inner loop --------------------------------------------------------
-        pitch_des = _clip((ax_cmd * cy + ay_cmd * sy) * inv_g, -tilt, tilt)
-        roll_des = _clip((ax_cmd * sy - ay_cmd * cy) * inv_g, -tilt, tilt)
-        cc = max(r22, 0.2)  # cos(roll) cos(pitch); floor avoids blow-up if tilted far
-        t_coll = _clip(m * (g + az_cmd) / cc, 0.0, 4.0 * tmax)
-        e_r = roll_des - roll
-        e_p = pitch_des - pitch
-        int_r = _clip(int_r + e_r * dt, -lim, lim)
-        int_p = _clip(int_p + e_p * dt, -lim, lim)
-        tau_x = kp * e_r + ki * int_r - kd * wx
-        tau_y = kp * e_p + ki * int_p - kd * wy
-        yaw_ref = _clip(yaw_ref + yaw_acc_cmd * dt, -yrl, yrl)
-        tau_z = izz * yaw_acc_cmd + yaw_kp * (yaw_ref - wz)
-        # X mixer (rotor i at (sx_i d, sy_i d), spin sign k_i): solves sum T_i = t_coll,
-        # sum sy_i d T_i = tau_x, sum -sx_i d T_i = tau_y, sum k_i km T_i = tau_z.
-        mx = tau_x * (0.25 / d)
-        my = tau_y * (0.25 / d)
-        mz = tau_z * (0.25 / km)
-        base = 0.25 * t_coll
-        t0 = _motor(0, t0, base, mx, my, mz, tmax, alpha)
-        t1 = _motor(1, t1, base, mx, my, mz, tmax, alpha)
-        t2 = _motor(2, t2, base, mx, my, mz, tmax, alpha)
-        t3 = _motor(3, t3, base, mx, my, mz, tmax, alpha)
+        # ---- 1. inner loop (tunnel_env/inner_loop.py) ------------------------------
+        yaw_acc = yaw_acc_cmd
+        yaw_rate_ref += yaw_acc * dt
+        if abs(yaw_rate_ref) > yrl:
+            yaw_rate_ref = yrl if yaw_rate_ref > 0.0 else -yrl
+            yaw_acc = 0.0
+        yaw_ref += yaw_rate_ref * dt
+        cpsi, spsi = math.cos(yaw_ref), math.sin(yaw_ref)
+        fxb = cpsi * ax_cmd + spsi * ay_cmd
+        fyb = cpsi * ay_cmd - spsi * ax_cmd
+        sc = il.tilt_scale(fxb, fyb, fz, tan_t, sin_t, cos_t)
+        d00, d01, d02, d10, d11, d12, d20, d21, d22 = il.target_rotation(
+            sc * fxb, sc * fyb, fz, cpsi, spsi)
+        ex, ey, ez = il.attitude_error(d00, d01, d02, d10, d11, d12, d20, d21, d22,
+                                       r00, r01, r02, r10, r11, r12, r20, r21, r22)
+        wdx = min(rate_lim, max(-rate_lim, il.sqrt_rate(ex, k_ang, a_ang)))
+        wdy = min(rate_lim, max(-rate_lim, il.sqrt_rate(ey, k_ang, a_ang)))
+        wdz = yaw_rate_ref + min(yrl, max(-yrl, il.sqrt_rate(ez, k_yaw, a_yaw)))
+        tau_x, int_x = il.rate_axis(wdx, wx, int_x, ixx, k_rate, ki_rate, tau_lim,
+                                    (izz - iyy) * wy * wz, dt, lim)
+        tau_y, int_y = il.rate_axis(wdy, wy, int_y, iyy, k_rate, ki_rate, tau_lim,
+                                    (ixx - izz) * wz * wx, dt, lim)
+        tau_z = izz * yaw_acc + yaw_kp * (wdz - wz) + (iyy - ixx) * wx * wy
+        cc = max(r22, 0.2)  # cos(tilt); floor avoids blow-up if tilted far
+        c0, c1, c2, c3 = il.mix(m * fz / cc, tau_x, tau_y, tau_z, d, km, tmax)
+        # first-order motor lag, exact exponential step
+        t0 += alpha * (c0 - t0)
+        t1 += alpha * (c1 - t1)
+        t2 += alpha * (c2 - t2)
+        t3 += alpha * (c3 - t3)
 
         # ---- 2. wind ----------------------------------------------------------------
         ctr = channel_counter(step, sub, nsub, 0)
@@ -505,7 +509,7 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     s[S_QUAT], s[S_QUAT + 1], s[S_QUAT + 2], s[S_QUAT + 3] = qw, qx, qy, qz
     s[S_OMEGA], s[S_OMEGA + 1], s[S_OMEGA + 2] = wx, wy, wz
     s[S_ROTOR], s[S_ROTOR + 1], s[S_ROTOR + 2], s[S_ROTOR + 3] = t0, t1, t2, t3
-    s[S_INT], s[S_INT + 1], s[S_YAWREF] = int_r, int_p, yaw_ref
+    s[S_INT], s[S_INT + 1], s[S_YAWREF], s[S_YAWANG] = int_x, int_y, yaw_rate_ref, yaw_ref
     s[S_WIND], s[S_WIND + 1], s[S_WIND + 2] = ox, oy, oz
     s[S_SIDE], s[S_SIDE + 1], s[S_SIDE + 2], s[S_SIDE + 3] = l0, v0, l1, v1
     s[S_SIDE + 4], s[S_SIDE + 5], s[S_SIDE + 6], s[S_SIDE + 7] = l2, v2, l3, v3
