@@ -51,6 +51,11 @@ class MPCParams:
         least-violating plan instead (the earlier behaviour; it ended in a wall on 20/20
         Case I seeds, docs/controllers.md). MPC-CBF always applies the least-violating plan
         (its rows are built to steer back from h < 0).
+    :param tilt_coupling: constrain the horizontal inputs to what the inner loop delivers
+        under its tilt limits, |u_x| <= tan(tilt) (g + u_z) and |u_y| <= sin(tilt) (g + u_z)
+        (linear rows; conservative in the roll bound, exact in yaw frame with yaw held at 0).
+        Without it a plan may ask for 3 m/s^2 sideways while descending at 3 m/s^2, which
+        the inner loop delivers as 2.1 (docs/model.md §3). Default True; paper preset False.
     :param slsqp_maxiter: SLSQP iteration limit.
     :param slsqp_ftol: SLSQP tolerance on the objective (SciPy default 1e-6).
     :param row_tol: a safety row counts as violated below -row_tol (fallback checks, slack reports).
@@ -74,6 +79,7 @@ class MPCParams:
     sqp_damping: float = 0.5
     ball_sqp_iters: int = 20
     hc_slack_is_infeasible: bool = True
+    tilt_coupling: bool = True
     slsqp_maxiter: int = 200
     slsqp_ftol: float = 1e-6
     row_tol: float = 1e-4
@@ -93,6 +99,8 @@ class MPCParams:
             raise ValueError("w_vel, w_vel_terminal and w_input cannot all be 0 (cost not strictly convex)")
         if self.w_yaw_rate + self.w_input <= 0:
             raise ValueError("w_yaw_rate and w_input cannot both be 0 (yaw cost not strictly convex)")
+        if not isinstance(self.tilt_coupling, bool):
+            raise ValueError(f"tilt_coupling must be a bool, got {self.tilt_coupling!r}")
         if not isinstance(self.hc_slack_is_infeasible, bool):
             raise ValueError(f"hc_slack_is_infeasible must be a bool, got {self.hc_slack_is_infeasible!r}")
         for name in ("sqp_iters", "ball_sqp_iters", "slsqp_maxiter"):
@@ -127,7 +135,7 @@ def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
     if isinstance(preset, MPCParams):
         params = preset
     elif preset == "paper":
-        params = MPCParams(w_input_rate=0.0, barrier=BarrierParams.paper())
+        params = MPCParams(w_input_rate=0.0, tilt_coupling=False, barrier=BarrierParams.paper())
     elif preset == "default":
         params = MPCParams(barrier=BarrierParams.default())
     else:

@@ -36,8 +36,12 @@ import numpy as np
 from baselines.model import N_AXES, condensed_matrices
 from baselines.presets import MPCParams
 from tunnel_env.barriers import SURFACE_NORMALS, barrier_kind, sphere_barrier, surface_barrier
+from tunnel_env.config import SURFACES
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
+from tunnel_env.shield import attitude_accel
+
+CEILING = SURFACES.index("ceiling")
 
 
 class MPCProblem:
@@ -80,6 +84,8 @@ class MPCProblem:
             self.H[a * N:(a + 1) * N, a * N:(a + 1) * N] = blk
         self.f = np.zeros(self.nu)
         self.c0 = 0.0
+        self.coupling_A, self.coupling_b = self._coupling_rows() if p.tilt_coupling else (
+            np.zeros((0, 3 * N)), np.zeros(0))
 
         if controller == "naive_mpc":
             self.kind, self.m = "none", 0
@@ -89,7 +95,15 @@ class MPCProblem:
         self.n_rows = self.N * self.m
         bp = p.barrier
         self.accel_max = bp.accel_max(config)
+        self.surface_accel = bp.surface_accel_max(config)  # (4,), SURFACES order
+        cbf = controller == "mpc_cbf"
+        # MPC-HC keeps d_s = min_clearance_m (its hard constraint is the paper's ||d|| >= d_s)
+        self.surface_ds = bp.surface_safe_distance(config) if cbf else np.full(4, config.min_clearance_m)
         self.disturbance = bp.disturbance(config) if bp.robust else 0.0
+        # MPC-CBF evaluates h at the lag-shifted state (p + lag v, v + lag a): see barriers
+        self.lag = bp.lags() if cbf else np.zeros(3)
+        self.a0 = np.zeros(3)
+        self.suction_row = np.zeros(0)  # ceiling first-row coefficient on u_z(0), set per step
         self.radius = config.sphere_radius_m - (bp.radius_margin_m if controller == "mpc_cbf" else 0.0)
         z, g = bp.z, bp.gamma
         self._h_star = math.inf if z == 1 else (dt * g * z) ** (-1.0 / (z - 1))
@@ -102,6 +116,21 @@ class MPCProblem:
         self.center_vel = np.zeros(3)
         self.clearance = np.zeros(4)
         self.u_prev = np.zeros(4)
+
+    def _coupling_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tilt coupling of the inputs as rows C U_xyz <= d (4 per step; see MPCParams.tilt_coupling)."""
+        N, g = self.N, self.config.gravity_mps2
+        t = self.config.tilt_limit_rad
+        C = np.zeros((4 * N, 3 * N))
+        d = np.zeros(4 * N)
+        for i in range(N):
+            for r, (axis, sign, k) in enumerate(((0, 1, math.tan(t)), (0, -1, math.tan(t)),
+                                                 (1, 1, math.sin(t)), (1, -1, math.sin(t)))):
+                row = 4 * i + r  # sign u_axis - k u_z <= k g
+                C[row, axis * N + i] = sign
+                C[row, 2 * N + i] = -k
+                d[row] = k * g
+        return C, d
 
     # ---- per step ----------------------------------------------------------------------
     def set_state(self, obs: np.ndarray, U_lin: np.ndarray | None = None) -> None:
@@ -116,6 +145,9 @@ class MPCProblem:
         self.center_rel = obs[L["sphere_center_rel_m"]] + self.t[:, None] * self.center_vel
         self.clearance = obs[L["clearance_m"]]
         self.u_prev = obs[L["last_action"]] * self.limits
+        if np.any(self.lag > 0):
+            self.a0 = attitude_accel(obs[None, :], self.layout, self.config)[0]
+            self.a0[2] = self.u_prev[2]
 
         G1, V1 = self.Gp[1:], self.Gv[1:]
         t1 = self.t[1:]
@@ -134,15 +166,26 @@ class MPCProblem:
                 c0 += self.params.w_input_rate * self.u_prev[a] ** 2
         self.c0 = c0
         self.margin = np.zeros((N + 1, max(self.m, 1)))
+        self.suction_row = np.zeros(0)
         if self.controller == "mpc_cbf" and self.disturbance > 0:
             # robust first row only: it certifies the step that is applied; later rows
             # are predictions, re-solved (with their own first row) at every step
             P, V = self.predict(U_lin if U_lin is not None else np.zeros(self.nu))
             _, dp, dv = self.barriers(P[:2], V[:2])
             dt = self.dt
-            self.margin[1] = self.disturbance * (
-                np.linalg.norm(dp[1], axis=-1) * 0.5 * dt * dt + np.linalg.norm(dv[1], axis=-1) * dt
-            )
+            # a disturbance d moves the lag-shifted state's velocity by T d and its
+            # position by (T^2 / 2 + lag T) d over the step (p~' = v~ + lag d, v~' = u + d)
+            lead = 0.5 * dt * dt + float(self.lag.max()) * dt
+            kappa = np.linalg.norm(dp[1], axis=-1) * lead + np.linalg.norm(dv[1], axis=-1) * dt
+            self.margin[1] = self.disturbance * kappa
+            if self.kind == "surface":
+                # ceiling suction: the vertical acceleration delivered for u_z is
+                # u_z + eps (g + u_z), eps at the smallest clearance over the step
+                c_lo = min(self.clearance[CEILING],
+                           float(self.clearance[CEILING] + P[1] @ SURFACE_NORMALS[CEILING]))
+                eps = float(self.params.barrier.ceiling_suction(self.config, c_lo))
+                self.margin[1, CEILING] += kappa[CEILING] * eps * self.config.gravity_mps2
+                self.suction_row = np.array([kappa[CEILING] * eps])
 
     # ---- model -------------------------------------------------------------------------
     def predict(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -166,15 +209,25 @@ class MPCProblem:
 
     # ---- barriers on predicted states ---------------------------------------------------
     def barriers(self, P: np.ndarray, V: np.ndarray):
-        """(h (K, m), dh_dp (K, m, 3), dh_dv (K, m, 3)) along predicted steps 0..K-1 (K = len(P))."""
+        """(h (K, m), dh_dp (K, m, 3), dh_dv (K, m, 3)) along predicted steps 0..K-1 (K = len(P)).
+
+        With a lag (MPC-CBF, robust presets) h is evaluated at the lag-shifted state
+        p + lag v, v + lag a of each predicted step: for a first-order lag it is exactly
+        the double integrator in the command that P, V follow, from the shifted start
+        (lag v_0, v_0 + lag a_0). Its gradients in (P, V) are unchanged.
+        """
         eps = self.params.barrier.eps_m
+        if np.any(self.lag > 0):
+            t = self.t[: P.shape[0], None]
+            P = P + self.lag * self.p0_vel + t * self.lag * self.a0
+            V = V + self.lag * self.a0
         if self.kind == "sphere":
             q = P - self.center_rel[: P.shape[0]]  # steps 0..len(P)-1
             w = V - self.center_vel
             h, dq, dw = sphere_barrier(q, w, self.radius, self.accel_max, eps)
             return h[:, None], dq[:, None, :], dw[:, None, :]
-        gap = self.clearance + P @ SURFACE_NORMALS.T - self.config.min_clearance_m
-        h, dg, _ = surface_barrier(gap, V @ SURFACE_NORMALS.T, self.accel_max, eps)
+        gap = self.clearance + P @ SURFACE_NORMALS.T - self.surface_ds
+        h, dg, _ = surface_barrier(gap, V @ SURFACE_NORMALS.T, self.surface_accel, eps)
         return h, dg[..., None] * SURFACE_NORMALS, np.broadcast_to(SURFACE_NORMALS, dg.shape + (3,))
 
     def _phi(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -216,6 +269,10 @@ class MPCProblem:
         c = h[1:] - phi - self.margin[1:]
         D = self._jac_steps(dp, dv)
         J = D[1:] - dphi[..., None] * D[:-1]
+        if self.suction_row.size:  # the ceiling's first row, linear in u_z(0)
+            iz = 2 * self.N
+            c[0, CEILING] -= self.suction_row[0] * U[iz]
+            J[0, CEILING, iz] -= self.suction_row[0]
         return c.ravel(), J.reshape(self.n_rows, self.nu)
 
     def h_now(self) -> np.ndarray:

@@ -66,7 +66,8 @@ class QPSolver:
         self.backend = resolve_backend(prm.qp_backend if backend is None else backend)
         N = pr.N
         nu, m = 3 * N, pr.n_rows
-        self.nu, self.m, self.n = nu, m, nu + m
+        mc = pr.coupling_A.shape[0]  # hard rows (tilt coupling), after the m safety rows
+        self.nu, self.m, self.mc, self.n = nu, m, mc, nu + m
         n = self.n
         self.P = np.zeros((n, n), order="F")
         self.P[:nu, :nu] = pr.H[:nu, :nu]
@@ -75,10 +76,11 @@ class QPSolver:
         self.c[nu:] = prm.slack_linear
         self.x_l = np.concatenate([pr.lb[:nu], np.zeros(m)])
         self.x_u = np.concatenate([pr.ub[:nu], np.full(m, np.inf)])
-        self.G = np.zeros((m, n), order="F")
-        self.G[:, nu:] = np.eye(m)
-        self.h_l = np.zeros(m)
-        self.h_u = np.full(m, np.inf)
+        self.G = np.zeros((m + mc, n), order="F")
+        self.G[:m, nu:] = np.eye(m)
+        self.G[m:, :nu] = pr.coupling_A
+        self.h_l = np.concatenate([np.zeros(m), np.full(mc, -np.inf)])
+        self.h_u = np.concatenate([np.full(m, np.inf), pr.coupling_b])
         getattr(self, f"_setup_{self.backend}")()
         # yaw: unconstrained optimum when inside the box, else a tiny box QP
         self._yaw_H = np.asfortranarray(pr.H[nu:, nu:])
@@ -93,14 +95,15 @@ class QPSolver:
     def _setup_daqp(self) -> None:
         # DAQP's own soft constraints: one slack per safety row, penalised by
         # |s|^2 / daqp_rho_soft inside the solver, so the QP keeps only the 3N inputs
-        nu, m = self.nu, self.m
+        nu, m, mc = self.nu, self.m, self.mc
         self._H = np.ascontiguousarray(self.P[:nu, :nu])
         self._f = np.zeros(nu)
-        self._bu = np.concatenate([self.x_u[:nu], np.full(m, _INF)])
-        self._bl = np.concatenate([self.x_l[:nu], np.zeros(m)])
-        self._sense = np.zeros(nu + m, dtype=np.int32)
-        self._sense[nu:] = 8  # DAQP: soft constraint
-        self._A = np.zeros((m, nu))
+        self._bu = np.concatenate([self.x_u[:nu], np.full(m, _INF), self.h_u[m:]])
+        self._bl = np.concatenate([self.x_l[:nu], np.zeros(m), np.full(mc, -_INF)])
+        self._sense = np.zeros(nu + m + mc, dtype=np.int32)
+        self._sense[nu:nu + m] = 8  # DAQP: soft constraint (the coupling rows stay hard)
+        self._A = np.zeros((m + mc, nu))
+        self._A[m:] = self.G[m:, :nu]
         self._daqp = daqp.Model()
         flag, _ = self._daqp.setup(self._H, self._f, self._A, self._bu, self._bl, self._sense)
         if flag < 0:
@@ -110,9 +113,10 @@ class QPSolver:
     def _solve_daqp(self) -> tuple[np.ndarray | None, float, str, int]:
         nu = self.nu
         self._f[:] = self.c[:nu]
-        if self.m:
-            self._A[:] = self.G[:, :nu]
-            self._bl[nu:] = self.h_l
+        m = self.m
+        if m:
+            self._A[:m] = self.G[:m, :nu]
+            self._bl[nu:nu + m] = self.h_l[:m]
             flag = self._daqp.update(f=self._f, A=self._A, blower=self._bl)
         else:
             flag = self._daqp.update(f=self._f)
@@ -125,7 +129,7 @@ class QPSolver:
             self._daqp.update(sense=self._sense.copy())
             return None, 0.0, f"DAQP exit flag {flag}", iters
         x = np.asarray(x)
-        slack = float(np.max(self.h_l - self._A @ x, initial=0.0)) if self.m else 0.0
+        slack = float(np.max(self.h_l[:m] - self._A[:m] @ x, initial=0.0)) if m else 0.0
         return x, slack, "solved", iters
 
     def _setup_piqp(self) -> None:
@@ -137,8 +141,9 @@ class QPSolver:
 
         self._piqp = piqp.SparseSolver()
         # full pattern of the row block so that updates keep the sparsity structure
-        pattern = np.ones((self.m, self.n))
-        pattern[:, self.nu:] = np.eye(self.m)
+        pattern = np.ones((self.m + self.mc, self.n))
+        pattern[:, self.nu:] = 0.0
+        pattern[:self.m, self.nu:] = np.eye(self.m)
         self._Gs = sp.csc_matrix(pattern)
         self._Gs.data[:] = 0.0
         self._piqp_common(sp.csc_matrix(np.triu(self.P)), self._Gs)
@@ -147,7 +152,7 @@ class QPSolver:
         s = self._piqp.settings
         s.verbose = False
         s.compute_timings = False
-        if self.m:
+        if self.m + self.mc:
             self._piqp.setup(P, self.c, None, None, G, self.h_l, self.h_u, self.x_l, self.x_u)
         else:
             self._piqp.setup(P, self.c, None, None, None, None, None, self.x_l, self.x_u)
@@ -158,7 +163,7 @@ class QPSolver:
         elif self.backend == "piqp":
             self._piqp.update(c=self.c, G=self.G, h_l=self.h_l)
         else:  # CSC data of a full-pattern block: column-major copy of the dense array
-            k = self.nu * self.m
+            k = self.nu * (self.m + self.mc)
             self._Gs.data[:k] = self.G[:, : self.nu].ravel(order="F")
             self._Gs.data[k:] = 1.0
             self._piqp.update(c=self.c, G=self._Gs, h_l=self.h_l)
@@ -208,8 +213,8 @@ class QPSolver:
             if self.m:
                 cval, J = pr.rows(U)
                 Jx = J[:, :nu]
-                self.G[:, :nu] = Jx
-                self.h_l[:] = Jx @ U[:nu] - cval
+                self.G[:self.m, :nu] = Jx
+                self.h_l[:self.m] = Jx @ U[:nu] - cval
             x, slack, status, k = solve_backend()
             iters += k
             ok = x is not None and bool(np.all(np.isfinite(x)))

@@ -40,6 +40,10 @@ class SLSQPSolver:
         if pr.n_rows:
             cons = [{"type": "ineq", "fun": lambda U: self._cached_rows(U)[0],
                      "jac": lambda U: self._cached_rows(U)[1]}]
+        if pr.coupling_A.shape[0]:
+            C = np.zeros((pr.coupling_A.shape[0], pr.nu))
+            C[:, : pr.coupling_A.shape[1]] = pr.coupling_A
+            cons.append({"type": "ineq", "fun": lambda U: pr.coupling_b - C @ U, "jac": lambda U: -C})
         t0 = time.perf_counter()
         res = minimize(pr.cost, np.clip(U_lin, pr.lb, pr.ub), jac=True, method="SLSQP",
                        bounds=self.bounds, constraints=cons,

@@ -186,12 +186,17 @@ def test_robust_rows_are_tighter_by_the_worst_case_disturbance():
     cfg = TunnelFlightConfig(task="bounding")
     obs, layout = _obs(cfg, (5.1, 1.2, 0.9), (0.3, -0.2, 0.1), (0.8, 0.9, 0.8, 0.5), (5.0, 1.0, 1.0))
     p = BarrierParams.default()
-    _, b_r = cbf_rows(obs, layout, cfg, p)
-    _, b_n = cbf_rows(obs, layout, cfg, p.with_(robust=False))
+    fixed = p.with_(accel_max_mps2=1.5)
+    _, b_r = cbf_rows(obs, layout, cfg, fixed)
+    _, b_n = cbf_rows(obs, layout, cfg, fixed.with_(robust=False))
     d = p.disturbance(cfg)
-    assert d == pytest.approx(0.8 + math.hypot(0.052, 0.062) / 1.5)
+    # wind norm bound + all four rotors' sidewall pull at full strength, times the corner gain
+    assert d == pytest.approx(0.8 + 4 * math.hypot(0.052, 0.062) * 1.5 / 1.5)
     assert np.allclose(b_r - b_n, d)  # |dh/dw| = |q/|q|_s| ~ 1 for the sphere
-    assert p.accel_max(cfg) == pytest.approx(3.0 - d)
+    # a_max: the inner loop's authority in every direction less d and gamma lambda
+    s = math.sin(math.pi / 10)
+    radius = min(3.0, s * 9.81 / math.sqrt(1 + s * s))
+    assert p.accel_max(cfg) == pytest.approx(radius - d - p.gamma * p.lam)
 
 
 def test_paper_preset_is_table_ii_and_bad_params_fail_by_name():

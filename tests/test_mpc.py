@@ -99,7 +99,8 @@ def test_safety_row_jacobian_matches_finite_differences(controller, cfg):
 
 
 def test_cbf_rows_evaluate_the_barriers_of_the_predicted_trajectory():
-    pr = MPCProblem(CFG_I, get_preset("default").with_(barrier=get_preset("default").barrier.with_(robust=False)), "mpc_cbf")
+    nominal = get_preset("default").barrier.with_(robust=False, lag_xy_s=0.0, lag_z_s=0.0)
+    pr = MPCProblem(CFG_I, get_preset("default").with_(barrier=nominal), "mpc_cbf")
     x0 = _state([5.1, 1.1, 0.9], [0.3, 0.2, -0.1])
     obs = _bounding_obs(CFG_I, x0)
     U = np.random.default_rng(3).uniform(-2, 2, size=pr.nu)

@@ -47,6 +47,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from tunnel_env.aero import ceiling_effect_ratio
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 
@@ -88,6 +89,15 @@ class BarrierParams:
     :param stop_speed_eps_mps: v_eps of h1s (m/s, > 0; assumption): keeps the
         control authority dh/dw nonzero at rest, at the price of v_eps |w| / (2 a_b)
         of extra stopping distance.
+    :param lag_xy_s: first-order lag (s, >= 0) of the delivered horizontal acceleration
+        behind the command, as MPC-CBF's rows model it (assumption: the inner loop's
+        equivalent lag for a full reversal, measured 0.21 s; 0.14 s for a step).
+        The rows evaluate h at the lag-shifted state (p + lag v, v + lag a), which
+        obeys a double integrator in the command exactly (docs/controllers.md §4).
+    :param lag_z_s: the same for the vertical (s, >= 0; the motor lag, measured 0.018 s).
+    :param min_brake_mps2: robust presets: the ceiling's safe distance is raised until
+        the push-down left after ceiling suction, the disturbance bound and gamma lambda
+        is at least this (m/s^2, > 0; assumption).
     """
 
     gamma: float = 3.0
@@ -102,6 +112,9 @@ class BarrierParams:
     stop_brake_mps2: float = 1.5
     stop_gamma: float = 2.0
     stop_speed_eps_mps: float = 0.05
+    lag_xy_s: float = 0.2
+    lag_z_s: float = 0.02
+    min_brake_mps2: float = 0.8
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gamma) and self.gamma > 0):
@@ -123,7 +136,11 @@ class BarrierParams:
             raise ValueError(f"eps_m must be in (0, 0.1] m, got {self.eps_m!r}")
         if self.sphere_form not in SPHERE_FORMS:
             raise ValueError(f"sphere_form must be one of {SPHERE_FORMS}, got {self.sphere_form!r}")
-        for name in ("stop_brake_mps2", "stop_gamma", "stop_speed_eps_mps"):
+        for name in ("lag_xy_s", "lag_z_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 1.0):
+                raise ValueError(f"{name} must be a number in [0, 1] s, got {v!r}")
+        for name in ("stop_brake_mps2", "stop_gamma", "stop_speed_eps_mps", "min_brake_mps2"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
@@ -132,7 +149,7 @@ class BarrierParams:
     def paper(cls) -> BarrierParams:
         """Table II exactly: gamma = 3, lambda = 8, z = 3; a_max = the smallest axis limit, nominal rows."""
         return cls(gamma=3.0, z=3, lam=8.0, accel_max_mps2=None, disturbance_mps2=0.0,
-                   robust=False, radius_margin_m=0.0)
+                   robust=False, radius_margin_m=0.0, lag_xy_s=0.0, lag_z_s=0.0)
 
     @classmethod
     def default(cls) -> BarrierParams:
@@ -144,24 +161,137 @@ class BarrierParams:
 
     # ---- values derived from the config ---------------------------------------------
     def disturbance(self, config: TunnelFlightConfig) -> float:
-        """Declared disturbance bound (m/s^2): wind plus the sidewall pull over the mass."""
+        """Declared bound of the unmodelled acceleration (m/s^2, norm): the wind's norm bound
+        plus the sidewall pull of all four rotors at full strength, times the corner gain.
+        Ceiling suction is not in it: it is modelled in the rows (:meth:`ceiling_suction`)."""
         if self.disturbance_mps2 is not None:
             return self.disturbance_mps2
-        side = math.hypot(config.sidewall_max_lateral_n, config.sidewall_max_vertical_n)
-        return config.wind_max_mps2 * config.wind + side / config.mass_kg * config.sidewall_effect
+        return config.wind_max_mps2 * config.wind + sidewall_bound_mps2(config)
+
+    def lags(self) -> np.ndarray:
+        """Per-axis lag (x, y, z) of the delivered acceleration behind the command, s."""
+        return np.array([self.lag_xy_s, self.lag_xy_s, self.lag_z_s])
 
     def accel_max(self, config: TunnelFlightConfig) -> float:
-        """a_max of the braking distance (m/s^2)."""
+        """a_max of the sphere's braking distance (m/s^2).
+
+        Robust: the radius of the ball of accelerations the inner loop delivers in every
+        direction (box limits and the tilt coupling, :func:`authority_radius_mps2`) less
+        the disturbance bound and gamma lambda (what the condition asks at h = 0).
+        Nominal (paper): the smallest axis limit less the declared disturbance.
+        """
         if self.accel_max_mps2 is not None:
             return self.accel_max_mps2
-        a = min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2) - self.disturbance(config)
+        if self.robust:
+            a = authority_radius_mps2(config) - self.disturbance(config) - self.gamma * self.lam
+        else:
+            a = min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2) - self.disturbance(config)
         if a <= 0:
             raise ValueError(
-                "accel limits must exceed the disturbance bound for a braking barrier: "
-                f"min accel limit {min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2)} "
-                f"<= disturbance {self.disturbance(config):.3f} m/s^2"
+                "accel limits must exceed the disturbance bound (+ gamma lambda) for a braking "
+                f"barrier: left {a:.3f} m/s^2 (disturbance {self.disturbance(config):.3f} m/s^2)"
             )
         return a
+
+    def ceiling_suction(self, config: TunnelFlightConfig, clearance_m) -> np.ndarray:
+        """epsilon(c): the ceiling effect's extra thrust fraction at envelope clearance c, corner
+        gain included; the rotor planes are at least c from the ceiling and the ratio falls
+        with distance, so it bounds every rotor's. The vertical acceleration delivered for a
+        command u_z is u_z + epsilon (g + u_z) (collective compensated for tilt)."""
+        c = np.asarray(clearance_m, dtype=float)
+        if not (self.robust and config.ceiling_effect):
+            return np.zeros_like(c)
+        k = config.corner_gain if config.corner_effect else 1.0
+        ratio = ceiling_effect_ratio(np.maximum(c, 0.0), config.rotor_radius_m, config.ceiling_a1,
+                                     config.ceiling_a2_cm, config.thrust_ratio_cap)
+        return k * (np.asarray(ratio) - 1.0)
+
+    def surface_safe_distance(self, config: TunnelFlightConfig) -> np.ndarray:
+        """d_s per surface (SURFACES order, m): config.min_clearance_m, the ceiling's raised
+        (robust presets) to the smallest clearance whose push-down budget
+        u_z,max - epsilon(c) (g - u_z,max) - d - gamma lambda is >= min_brake_mps2."""
+        ds = np.full(len(SURFACES), config.min_clearance_m)
+        if not (self.robust and config.ceiling_effect) or self.accel_max_mps2 is not None:
+            return ds
+
+        def budget(c):
+            return self._push_down(config, c) - self.disturbance(config) - self.gamma * self.lam
+
+        lo = config.min_clearance_m
+        if budget(lo) < self.min_brake_mps2:
+            hi = 0.5 * config.tunnel_height_m
+            if budget(hi) < self.min_brake_mps2:
+                raise ValueError(
+                    f"min_brake_mps2={self.min_brake_mps2} cannot be met below the ceiling: the "
+                    f"push-down budget is {budget(hi):.3f} m/s^2 even at mid-height"
+                )
+            for _ in range(60):  # bisection on a monotone budget
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if budget(mid) < self.min_brake_mps2 else (lo, mid)
+            lo = hi
+        ds[SURFACES.index("ceiling")] = lo
+        return ds
+
+    def surface_accel_max(self, config: TunnelFlightConfig) -> np.ndarray:
+        """a_max of each surface barrier (SURFACES order, m/s^2): the push away from it that
+        the inner loop delivers at its safe distance, less the disturbance and gamma lambda.
+
+        ground: u_z,max; ceiling: u_z,max - epsilon(d_s) (g - u_z,max); walls: the lateral
+        authority left while pushing down at full (a ceiling corner),
+        min(u_xy,max, sin(tilt) (g - u_z,max)). Nominal presets: :meth:`accel_max` on all.
+        """
+        if self.accel_max_mps2 is not None or not self.robust:
+            return np.full(len(SURFACES), self.accel_max(config))
+        ds = self.surface_safe_distance(config)
+        ceil = SURFACES.index("ceiling")
+        push = np.array([
+            config.accel_limit_z_mps2,
+            self._push_down(config, ds[ceil]),
+            _wall_push_mps2(config),
+            _wall_push_mps2(config),
+        ])
+        a = push - self.disturbance(config) - self.gamma * self.lam
+        if np.any(a <= 0):
+            bad = SURFACES[int(np.argmin(a))]
+            raise ValueError(
+                f"no braking authority left at the {bad}: {a.min():.3f} m/s^2 after the disturbance "
+                f"bound {self.disturbance(config):.3f} and gamma lambda {self.gamma * self.lam:.3f}"
+            )
+        return a
+
+    def _push_down(self, config: TunnelFlightConfig, clearance_m: float) -> float:
+        """Downward acceleration delivered at full push-down, u_z = -u_z,max, under suction."""
+        uz = config.accel_limit_z_mps2
+        return uz - float(self.ceiling_suction(config, clearance_m)) * (config.gravity_mps2 - uz)
+
+
+def sidewall_bound_mps2(config: TunnelFlightConfig) -> float:
+    """Largest sidewall acceleration (m/s^2): four rotors at full pull, both components, corner gain."""
+    if not config.sidewall_effect:
+        return 0.0
+    k = config.corner_gain if config.corner_effect else 1.0
+    per_rotor = math.hypot(config.sidewall_max_lateral_n, config.sidewall_max_vertical_n)
+    return 4.0 * per_rotor * k / config.mass_kg
+
+
+def _wall_push_mps2(config: TunnelFlightConfig) -> float:
+    """Lateral acceleration delivered in any horizontal direction while pushing down at full."""
+    fz = config.gravity_mps2 - config.accel_limit_z_mps2
+    return min(config.accel_limit_xy_mps2, math.sin(config.tilt_limit_rad) * fz)
+
+
+def authority_radius_mps2(config: TunnelFlightConfig) -> float:
+    """Radius of the largest ball of world accelerations the inner loop delivers in every direction.
+
+    Box |u_i| <= limit_i, and the tilt limits of the thrust vector (g + u_z): |u_x| <=
+    tan(tilt) (g + u_z), |u_y| <= sin(tilt) (g + u_z) conservatively (yaw frame). For the
+    roll bound, a n_y <= sin (g + a n_z) for all unit n iff a <= sin g / sqrt(1 + sin^2)
+    (the maximum of |n_y| + sin |n_z|); likewise tan for pitch.
+    """
+    g, t = config.gravity_mps2, config.tilt_limit_rad
+    s, tn = math.sin(t), math.tan(t)
+    return min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2,
+               s * g / math.sqrt(1.0 + s * s), tn * g / math.sqrt(1.0 + tn * tn))
 
 
 # ---- smoothed braking-distance term ----------------------------------------------------
@@ -169,12 +299,12 @@ def braking_term(d_m, accel_max_mps2: float, eps: float):
     """Smoothed s(d) = sqrt(2 a d) and its derivative ds/dd.
 
     :param d_m: distance to the boundary (m), any shape; negative outside the safe set.
-    :param accel_max_mps2: a_max > 0.
+    :param accel_max_mps2: a_max > 0 (scalar, or an array broadcasting with d_m).
     :param eps: smoothing length (m) > 0.
     :return: (s, ds_dd), same shape as d_m.
     """
     d = np.asarray(d_m, dtype=float)
-    k = math.sqrt(2.0 * accel_max_mps2)
+    k = np.sqrt(2.0 * np.asarray(accel_max_mps2, dtype=float))
     se = math.sqrt(eps)
     root = np.sqrt(np.maximum(d, 0.0) + eps)
     s = np.where(d >= 0.0, k * (root - se), k * d / (2.0 * se))
@@ -271,8 +401,8 @@ def barriers_from_obs(obs, layout: ObsLayout, config: TunnelFlightConfig, params
     """Every barrier active in the task, with gradients in world position and velocity.
 
     Case I: one sphere barrier (radius shrunk by params.radius_margin_m). Cases II and
-    III: one surface barrier per surface in SURFACES order, gap = clearance - d_s
-    (d_s = config.min_clearance_m); d clearance / d p is the inward normal (the
+    III: one surface barrier per surface in SURFACES order, gap = clearance - d_s_j
+    (``params.surface_safe_distance``, a_max_j ``params.surface_accel_max``); d clearance / d p is the inward normal (the
     attitude-dependent envelope offset frozen at its current value).
 
     :param obs: (..., obs_dim) observation(s).
@@ -291,9 +421,9 @@ def barriers_from_obs(obs, layout: ObsLayout, config: TunnelFlightConfig, params
         else:
             h, dq, dw = sphere_barrier(q, w, r, a, params.eps_m)
         return h[..., None], dq[..., None, :], dw[..., None, :]
-    gap = obs[..., layout["clearance_m"]] - config.min_clearance_m
+    gap = obs[..., layout["clearance_m"]] - params.surface_safe_distance(config)
     vn = v @ SURFACE_NORMALS.T
-    h, dg, _ = surface_barrier(gap, vn, a, params.eps_m)
+    h, dg, _ = surface_barrier(gap, vn, params.surface_accel_max(config), params.eps_m)
     dh_dp = dg[..., None] * SURFACE_NORMALS
     dh_dv = np.broadcast_to(SURFACE_NORMALS, dh_dp.shape).copy()
     return h, dh_dp, dh_dv
@@ -445,10 +575,9 @@ def predicted_surface_rows_batch(obs, acc, horizons, lag, vel_i, clear_i, normal
     dh_dv (robust term ``dist`` per row, 0 when not robust).
 
     :param obs: (n, obs_dim); acc: (n, 3) from attitude_accel_batch; horizons: (K,) s.
-    :param normals: (4, 3) SURFACE_NORMALS.
+    :param normals: (4, 3) SURFACE_NORMALS; min_clear, a_max: (4,) d_s and a_max per surface.
     :param A: (n, K * 4, 3) filled with dh_dv; b: (n, K * 4) filled with the right-hand sides.
     """
-    k = math.sqrt(2.0 * a_max)
     se = math.sqrt(eps)
     m = normals.shape[0]
     for i in range(obs.shape[0]):
@@ -466,7 +595,8 @@ def predicted_surface_rows_batch(obs, acc, horizons, lag, vel_i, clear_i, normal
                     dpn += dp * nc
                     vn += (obs[i, vel_i + c] + acc[i, c] * ta) * nc
                     A[i, row, c] = nc
-                gap = obs[i, clear_i + j] + dpn - min_clear
+                gap = obs[i, clear_i + j] + dpn - min_clear[j]
+                k = math.sqrt(2.0 * a_max[j])
                 if gap >= 0.0:
                     root = math.sqrt(gap + eps)
                     s = k * (root - se)

@@ -396,8 +396,8 @@ class ShieldCore:
                               self.lag_s, self._dist)
         elif barrier_kind(config) == "surface" and L["clearance_m"].stop - L["clearance_m"].start == 4:
             self._surf_args = (self.horizons_s, self.lag_s, self._vel_i, L["clearance_m"].start,
-                               np.ascontiguousarray(SURFACE_NORMALS), cfg.min_clearance_m,
-                               params.accel_max(cfg), params.eps_m, params.gamma, params.z, params.lam,
+                               np.ascontiguousarray(SURFACE_NORMALS), params.surface_safe_distance(cfg),
+                               params.surface_accel_max(cfg), params.eps_m, params.gamma, params.z, params.lam,
                                self._dist * float(np.linalg.norm(SURFACE_NORMALS[0])))
 
     def filter(self, obs: np.ndarray, action: np.ndarray):

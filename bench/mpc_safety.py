@@ -1,0 +1,106 @@
+"""Many-seed safety counts of an MPC controller: collisions, smallest clearance, sphere excursions.
+
+    python bench/mpc_safety.py --case 3 --seeds 100                 # Case III, 100 x 1000 steps
+    python bench/mpc_safety.py --case 1 --seeds 100                 # Case I, 100 x 1000 steps
+    python bench/mpc_safety.py --case 2 --seeds 20 --steps 150      # Case II, 3 surfaces x grid x seeds
+    python bench/mpc_safety.py --case 2 --levels 0.06,0.10,0.28     # chosen commanded clearances
+
+Whole episodes with every effect on (the task's defaults), seed i for episode i, one
+process per worker. Prints one line per group and the worst episodes. The counts the
+docs quote come from these commands (docs/controllers.md §5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+DEFAULT_LEVELS = tuple(round(0.06 + 0.02 * i, 2) for i in range(12))  # 0.06 .. 0.28 m
+SURFACES = ("ground", "ceiling", "sidewall")
+
+
+def run_episode(job: tuple) -> dict:
+    """One episode; job = (task, surface, clearance_m, seed, steps, controller, preset)."""
+    import tunnel_env  # noqa: F401  (registers the env in the worker)
+    from baselines import make_policy
+
+    task, surface, clearance, seed, steps, controller, preset = job
+    kw = {} if task != "hover" else {"surface": surface, "hover_clearance_m": clearance}
+    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **kw)
+    policy = make_policy(controller, env.unwrapped.config, preset=preset)
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    min_clear, excursion, n = np.inf, -np.inf, 0
+    for n in range(1, steps + 1):
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        min_clear = min(min_clear, float(info["min_clearance_m"]))
+        excursion = max(excursion, float(info["sphere_excursion_m"]))
+        if terminated or truncated:
+            break
+    env.close()
+    return {"task": task, "surface": surface, "clearance": clearance, "seed": seed, "steps": n,
+            "collision": bool(info["collision"]), "collision_surface": info["collision_surface"],
+            "termination": info["termination"], "min_clearance_m": min_clear,
+            "excursion_m": excursion}
+
+
+def jobs_for(args) -> list[tuple]:
+    seeds = range(args.seed0, args.seed0 + args.seeds)
+    if args.case == 1:
+        return [("bounding", None, None, s, args.steps or 1000, args.controller, args.preset) for s in seeds]
+    if args.case == 3:
+        return [("proximity", None, None, s, args.steps or 1000, args.controller, args.preset) for s in seeds]
+    levels = DEFAULT_LEVELS if args.levels is None else tuple(float(x) for x in args.levels.split(","))
+    return [("hover", surf, lvl, s, args.steps or 150, args.controller, args.preset)
+            for surf in args.surfaces.split(",") for lvl in levels for s in seeds]
+
+
+def report(rows: list[dict], case: int) -> None:
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["surface"], r["clearance"]) if case == 2 else ("all", None), []).append(r)
+    for (surf, lvl), rs in sorted(groups.items(), key=lambda kv: (str(kv[0][0]), kv[0][1] or 0)):
+        coll = [r for r in rs if r["collision"]]
+        mc = np.array([r["min_clearance_m"] for r in rs])
+        head = f"{surf:8s} {lvl:5.2f} m" if case == 2 else "episodes"
+        line = (f"{head}: {len(rs):4d} episodes, collisions {len(coll):3d}, "
+                f"smallest clearance {mc.min():+.4f} m (median {np.median(mc):.4f})")
+        if case == 1:
+            ex = np.array([r["excursion_m"] for r in rs])
+            line += f", left the sphere {int((ex > 0).sum())}, largest excursion {max(ex.max(), 0):.4f} m"
+        other = [r for r in rs if r["termination"] not in ("none", None) and not r["collision"]]
+        if other:
+            line += f", other terminations {len(other)}"
+        print(line)
+        for r in coll[:5]:
+            print(f"    collision: seed {r['seed']} step {r['steps']} surface {r['collision_surface']}")
+    total = sum(r["collision"] for r in rows)
+    print(f"TOTAL: {len(rows)} episodes, {total} collisions, smallest clearance "
+          f"{min(r['min_clearance_m'] for r in rows):+.4f} m")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", type=int, choices=(1, 2, 3), required=True)
+    ap.add_argument("--seeds", type=int, default=100, help="episodes (seeds) per group")
+    ap.add_argument("--seed0", type=int, default=0, help="first seed")
+    ap.add_argument("--steps", type=int, default=None, help="steps per episode (default 1000; Case II 150)")
+    ap.add_argument("--levels", default=None, help="Case II commanded clearances, comma-separated (m)")
+    ap.add_argument("--surfaces", default=",".join(SURFACES), help="Case II surfaces, comma-separated")
+    ap.add_argument("--controller", default="mpc_cbf", choices=("naive_mpc", "mpc_hc", "mpc_cbf"))
+    ap.add_argument("--preset", default="default", choices=("default", "paper"))
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv)
+    jobs = jobs_for(args)
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        rows = list(tqdm(pool.imap_unordered(run_episode, jobs), total=len(jobs), mininterval=5))
+    report(rows, args.case)
+
+
+if __name__ == "__main__":
+    main()
