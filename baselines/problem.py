@@ -103,6 +103,15 @@ class MPCProblem:
         # MPC-CBF evaluates h at the lag-shifted state (p + lag v, v + lag a): see barriers
         self.lag = bp.lags() if cbf else np.zeros(3)
         self.a0 = np.zeros(3)
+        # per row: the lag and disturbance bound along the barrier's normal (sphere: any direction)
+        if self.kind == "surface":
+            self.row_lag = np.abs(SURFACE_NORMALS) @ self.lag
+            self.row_disturbance = np.array(
+                [bp.disturbance_along(config, "vertical")] * 2 + [bp.disturbance_along(config, "lateral")] * 2
+            ) if bp.robust else np.zeros(4)
+        else:
+            self.row_lag = np.full(1, self.lag.max())
+            self.row_disturbance = np.full(1, self.disturbance)
         self.suction_row = np.zeros(0)  # ceiling first-row coefficient on u_z(0), set per step
         self.radius = config.sphere_radius_m - (bp.radius_margin_m if controller == "mpc_cbf" else 0.0)
         z, g = bp.z, bp.gamma
@@ -175,9 +184,9 @@ class MPCProblem:
             dt = self.dt
             # a disturbance d moves the lag-shifted state's velocity by T d and its
             # position by (T^2 / 2 + lag T) d over the step (p~' = v~ + lag d, v~' = u + d)
-            lead = 0.5 * dt * dt + float(self.lag.max()) * dt
+            lead = 0.5 * dt * dt + self.row_lag * dt
             kappa = np.linalg.norm(dp[1], axis=-1) * lead + np.linalg.norm(dv[1], axis=-1) * dt
-            self.margin[1] = self.disturbance * kappa
+            self.margin[1] = self.row_disturbance * kappa
             if self.kind == "surface":
                 # ceiling suction: the vertical acceleration delivered for u_z is
                 # u_z + eps (g + u_z), eps at the smallest clearance over the step

@@ -196,7 +196,7 @@ def test_robust_rows_are_tighter_by_the_worst_case_disturbance():
     # a_max: the inner loop's authority in every direction less d and gamma lambda
     s = math.sin(math.pi / 10)
     radius = min(3.0, s * 9.81 / math.sqrt(1 + s * s))
-    assert p.accel_max(cfg) == pytest.approx(radius - d - p.gamma * p.lam)
+    assert p.accel_max(cfg) == pytest.approx(radius - d)
 
 
 def test_paper_preset_is_table_ii_and_bad_params_fail_by_name():
@@ -283,3 +283,91 @@ def test_sphere_form_is_validated_and_mpc_default_unchanged():
     with pytest.raises(ValueError, match="hold_s and lag_s must be finite and > 0"):
         lagged_sphere_rows(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), 0.4,
                            BarrierParams(), TunnelFlightConfig(), 0.2, hold_s=0.0)
+
+
+# ---- the safety argument's ingredients (docs/controllers.md §4) ------------------------
+def test_lag_shifted_state_is_a_double_integrator_in_the_command():
+    """p~ = p + tau v, v~ = v + tau a with a' = (u - a) / tau obeys p~'' = u exactly."""
+    from baselines.model import zoh_matrices
+
+    tau, T = 0.2, 0.1
+    rng = np.random.default_rng(0)
+    p, v, a = 0.3, -0.4, 1.2
+    pt, vt = p + tau * v, v + tau * a
+    A, B = zoh_matrices(T)
+    e = math.exp(-T / tau)
+    for u in rng.uniform(-3, 3, 30):
+        # exact first-order-lag response over T (the shield's lagged-row coefficients)
+        cw_a = tau * (1 - e)
+        cq_a = tau * (T - tau * (1 - e))
+        p, v, a = (p + T * v + cq_a * a + (0.5 * T * T - cq_a) * u,
+                   v + cw_a * a + (T - cw_a) * u, e * a + (1 - e) * u)
+        pt, vt = A[0, 0] * pt + A[0, 1] * vt + B[0] * u, vt + B[1] * u
+        assert p + tau * v == pytest.approx(pt, abs=1e-12)
+        assert v + tau * a == pytest.approx(vt, abs=1e-12)
+
+
+def test_authority_radius_is_delivered_in_every_direction():
+    from tunnel_env import inner_loop as il
+    from tunnel_env.barriers import authority_radius_mps2
+
+    cfg = TunnelFlightConfig()
+    t = cfg.tilt_limit_rad
+    r = authority_radius_mps2(cfg)
+    n = np.random.default_rng(1).normal(size=(4000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+
+    def scales(radius):
+        u = radius * n
+        return np.array([il.tilt_scale(x, y, 9.81 + z, math.tan(t), math.sin(t), math.cos(t)) for x, y, z in u])
+
+    assert np.all(np.abs(r * n) <= 3.0 + 1e-12)
+    assert np.all(scales(r) == 1.0)  # delivered unshrunk
+    assert np.any(scales(1.05 * r) < 1.0)  # and the radius is tight
+
+
+def test_per_surface_budgets_follow_from_the_config():
+    cfg = TunnelFlightConfig(task="hover")
+    p = BarrierParams.default()
+    ds, a = p.surface_safe_distance(cfg), p.surface_accel_max(cfg)
+    ceil = 1
+    np.testing.assert_allclose(ds[[0, 2, 3]], cfg.min_clearance_m)
+    assert ds[ceil] > cfg.min_clearance_m  # raised by the suction
+    # at d_s the push-down left after suction and the vertical bound is min_brake_mps2
+    eps = float(p.ceiling_suction(cfg, ds[ceil]))
+    push = 3.0 - eps * (9.81 - 3.0)
+    assert push - p.disturbance_along(cfg, "vertical") == pytest.approx(p.min_brake_mps2, abs=1e-9)
+    assert a[ceil] == pytest.approx(p.min_brake_mps2, abs=1e-9)
+    assert a[0] == pytest.approx(3.0 - p.disturbance_along(cfg, "vertical"))
+    wall = math.sin(cfg.tilt_limit_rad) * (9.81 - 3.0) - p.disturbance_along(cfg, "lateral")
+    np.testing.assert_allclose(a[2:], wall)
+    # without the ceiling effect nothing is raised; the paper preset uses its one a_max
+    np.testing.assert_allclose(p.surface_safe_distance(TunnelFlightConfig(task="hover", ceiling_effect=False)),
+                               cfg.min_clearance_m)
+    np.testing.assert_allclose(BarrierParams.paper().surface_accel_max(cfg), 3.0)
+
+
+def test_ceiling_suction_model_matches_the_simulator():
+    """Hovering under the ceiling with full push-down, the delivered vertical acceleration is
+    u_z + eps (g + u_z), eps the suction bound at the envelope clearance (corner gain off here)."""
+    import gymnasium as gym
+
+    from tunnel_env import dynamics as dyn
+
+    kw = dict(task="hover", surface="ceiling", wind=False, ground_effect=False, sidewall_effect=False,
+              corner_effect=False)
+    p = BarrierParams.default()
+    for clearance in (0.08, 0.12, 0.2):
+        env = gym.make("TunnelFlight-v0", hover_clearance_m=clearance, **kw).unwrapped
+        env.reset(seed=0)
+        cfg = env.config
+        # rotors at the level-hover command already: one substep shows the delivered accel
+        s0 = env.state_vector
+        env._state[0, dyn.S_ROTOR:dyn.S_ROTOR + 4] = cfg.mass_kg * (9.81 - 3.0) / 4
+        env.step(np.array([0.0, 0.0, -1.0, 0.0], np.float32))
+        info_c = env.state_vector
+        dv = info_c[dyn.S_VEL + 2] - s0[dyn.S_VEL + 2]
+        eps = float(p.ceiling_suction(cfg, clearance))
+        # the rotor planes sit 4 cm (body box) above the envelope: the bound is conservative
+        assert dv / 0.1 <= -3.0 + eps * (9.81 - 3.0) + 1e-3
+        assert dv / 0.1 > -3.0 + 1e-3  # and the suction does act

@@ -177,18 +177,18 @@ class BarrierParams:
 
         Robust: the radius of the ball of accelerations the inner loop delivers in every
         direction (box limits and the tilt coupling, :func:`authority_radius_mps2`) less
-        the disturbance bound and gamma lambda (what the condition asks at h = 0).
+        the disturbance bound (docs/controllers.md §4: what braking at a_max asks).
         Nominal (paper): the smallest axis limit less the declared disturbance.
         """
         if self.accel_max_mps2 is not None:
             return self.accel_max_mps2
         if self.robust:
-            a = authority_radius_mps2(config) - self.disturbance(config) - self.gamma * self.lam
+            a = authority_radius_mps2(config) - self.disturbance(config)
         else:
             a = min(config.accel_limit_xy_mps2, config.accel_limit_z_mps2) - self.disturbance(config)
         if a <= 0:
             raise ValueError(
-                "accel limits must exceed the disturbance bound (+ gamma lambda) for a braking "
+                "accel limits must exceed the disturbance bound for a braking "
                 f"barrier: left {a:.3f} m/s^2 (disturbance {self.disturbance(config):.3f} m/s^2)"
             )
         return a
@@ -209,13 +209,13 @@ class BarrierParams:
     def surface_safe_distance(self, config: TunnelFlightConfig) -> np.ndarray:
         """d_s per surface (SURFACES order, m): config.min_clearance_m, the ceiling's raised
         (robust presets) to the smallest clearance whose push-down budget
-        u_z,max - epsilon(c) (g - u_z,max) - d - gamma lambda is >= min_brake_mps2."""
+        u_z,max - epsilon(c) (g - u_z,max) - d_vertical is >= min_brake_mps2."""
         ds = np.full(len(SURFACES), config.min_clearance_m)
         if not (self.robust and config.ceiling_effect) or self.accel_max_mps2 is not None:
             return ds
 
         def budget(c):
-            return self._push_down(config, c) - self.disturbance(config) - self.gamma * self.lam
+            return self._push_down(config, c) - self.disturbance_along(config, "vertical")
 
         lo = config.min_clearance_m
         if budget(lo) < self.min_brake_mps2:
@@ -234,7 +234,7 @@ class BarrierParams:
 
     def surface_accel_max(self, config: TunnelFlightConfig) -> np.ndarray:
         """a_max of each surface barrier (SURFACES order, m/s^2): the push away from it that
-        the inner loop delivers at its safe distance, less the disturbance and gamma lambda.
+        the inner loop delivers at its safe distance, less the disturbance along its normal.
 
         ground: u_z,max; ceiling: u_z,max - epsilon(d_s) (g - u_z,max); walls: the lateral
         authority left while pushing down at full (a ceiling corner),
@@ -250,14 +250,24 @@ class BarrierParams:
             _wall_push_mps2(config),
             _wall_push_mps2(config),
         ])
-        a = push - self.disturbance(config) - self.gamma * self.lam
+        d = np.array([self.disturbance_along(config, "vertical")] * 2
+                     + [self.disturbance_along(config, "lateral")] * 2)
+        a = push - d
         if np.any(a <= 0):
             bad = SURFACES[int(np.argmin(a))]
             raise ValueError(
                 f"no braking authority left at the {bad}: {a.min():.3f} m/s^2 after the disturbance "
-                f"bound {self.disturbance(config):.3f} and gamma lambda {self.gamma * self.lam:.3f}"
+                f"bound {d[int(np.argmin(a))]:.3f} m/s^2"
             )
         return a
+
+    def disturbance_along(self, config: TunnelFlightConfig, axis: str) -> float:
+        """Bound of the unmodelled acceleration along one world axis (m/s^2): the wind's norm
+        bound plus the sidewall pull's "lateral" or "vertical" component (four rotors,
+        corner gain). A declared ``disturbance_mps2`` applies as it is."""
+        if self.disturbance_mps2 is not None:
+            return self.disturbance_mps2
+        return config.wind_max_mps2 * config.wind + sidewall_bound_mps2(config, axis)
 
     def _push_down(self, config: TunnelFlightConfig, clearance_m: float) -> float:
         """Downward acceleration delivered at full push-down, u_z = -u_z,max, under suction."""
@@ -265,12 +275,15 @@ class BarrierParams:
         return uz - float(self.ceiling_suction(config, clearance_m)) * (config.gravity_mps2 - uz)
 
 
-def sidewall_bound_mps2(config: TunnelFlightConfig) -> float:
-    """Largest sidewall acceleration (m/s^2): four rotors at full pull, both components, corner gain."""
+def sidewall_bound_mps2(config: TunnelFlightConfig, axis: str = "norm") -> float:
+    """Largest sidewall acceleration (m/s^2): four rotors at full pull, corner gain; its
+    "norm", or its "lateral" or "vertical" component."""
     if not config.sidewall_effect:
         return 0.0
     k = config.corner_gain if config.corner_effect else 1.0
-    per_rotor = math.hypot(config.sidewall_max_lateral_n, config.sidewall_max_vertical_n)
+    per_rotor = {"norm": math.hypot(config.sidewall_max_lateral_n, config.sidewall_max_vertical_n),
+                 "lateral": config.sidewall_max_lateral_n,
+                 "vertical": config.sidewall_max_vertical_n}[axis]
     return 4.0 * per_rotor * k / config.mass_kg
 
 
