@@ -107,3 +107,27 @@ def test_case_ii_hover_holds_without_collision(name):
         if terminated or truncated:
             break
     assert info["tracking_error_m"] < 0.1
+
+
+# ---- whole episodes (every phase of a scenario) ----------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_case_iii_mpc_cbf_never_collides_over_a_whole_episode(seed):
+    """1000 steps: ground, wall, ceiling and corner phases (the ceiling comes after step 500)."""
+    r = _episode("proximity", "mpc_cbf", seed, 1000)
+    assert not r["terminated"] and r["min_clear"] > 0.0
+
+
+@pytest.mark.slow
+def test_case_i_mpc_cbf_stays_inside_over_a_whole_episode():
+    r = _episode("bounding", "mpc_cbf", 0, 1000)
+    assert r["outside"] == 0 and not r["collided"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clearance", [0.02, 0.06, 0.10, 0.16])
+def test_case_ii_mpc_cbf_under_the_ceiling_never_touches_it(clearance):
+    """Commanded below the ceiling's safe distance (0.105 m) too: it backs off, never touches."""
+    for seed in range(2):
+        r = _episode("hover", "mpc_cbf", seed, 150, surface="ceiling", hover_clearance_m=clearance)
+        assert not r["collided"] and r["min_clear"] > 0.0

@@ -82,7 +82,9 @@ def test_identity_where_no_barrier_binds(task):
     cfg, layout, obs = _obs_at_rest_far_from_everything(task)
     core = ShieldCore(cfg, layout, shield_params(), 0.0)
     rng = np.random.default_rng(1)
-    acts = rng.uniform(-0.3, 0.3, (50, 4)).astype(np.float32)
+    # +-0.45 m/s^2: with the declared bound (1.12 m/s^2) larger outward pushes do bind the
+    # Case I row over its 0.4 s look-ahead even at the centre
+    acts = rng.uniform(-0.15, 0.15, (50, 4)).astype(np.float32)
     out, hit, corr, ok, slack = core.filter(np.repeat(obs, 50, axis=0), acts)
     assert not hit.any() and np.all(corr == 0) and ok.all() and np.all(slack == 0)
     assert np.array_equal(out, acts)  # bit for bit
@@ -226,3 +228,21 @@ def test_case1_shield_never_leaves_the_sphere(policy):
     assert bad_free == len(CASE1_SEEDS)
     assert bad == 0, f"{bad}/{len(CASE1_SEEDS)} shielded episodes left the sphere, worst by {worst:.3f} m"
     assert worst < -0.05  # measured: the closest approach stays 0.13-0.14 m inside
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clearance", [0.06, 0.12, 0.2])
+def test_ceiling_hover_shield_holds_against_a_full_upward_push(clearance):
+    """Case II under the ceiling, wind at its bound, the agent pushing up (plus a random
+    lateral part) every step for 150 steps: the shielded vehicle never touches the ceiling."""
+    for seed in range(4):
+        env = CBFShield(gym.make("TunnelFlight-v0", task="hover", surface="ceiling", **WIND_AT_BOUND,
+                                 hover_clearance_m=clearance, max_episode_steps=150))
+        env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        for _ in range(150):
+            a = np.array([*rng.uniform(-1, 1, 2), 1.0, rng.uniform(-1, 1)], np.float32)
+            _, _, terminated, truncated, info = env.step(a)
+            assert not info["collision"], (clearance, seed, info["min_clearance_m"])
+            if terminated or truncated:
+                break

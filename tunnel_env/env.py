@@ -43,8 +43,9 @@ class TunnelFlightEnv(gym.Env):
     A 1.5 kg quadrotor (X configuration) flies inside a rectangular tunnel (walls at
     y = 0 and y = W, ground z = 0, ceiling z = H) under ground, ceiling, sidewall and
     corner aerodynamic effects and wind gusts, after Mundheda et al. (ICUAS 2025). An
-    inner loop (thrust and attitude PID at the 200 Hz physics rate) tracks the agent's
-    acceleration command, issued at 10 Hz. See docs/model.md for every equation.
+    inner loop (thrust vector, cascaded attitude control and a thrust-priority mixer,
+    at the 200 Hz physics rate) tracks the agent's acceleration command, issued at
+    10 Hz. See docs/model.md for every equation.
 
     ## Tasks (keyword ``task``)
 
