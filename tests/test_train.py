@@ -101,7 +101,7 @@ def test_atomic_write_keeps_old_file_when_replace_fails(tmp_path, monkeypatch):
 def test_train_save_load_resume_evaluate(tmp_path, capsys):
     run = tmp_path / "run"
     assert main(FAST + ["--total-timesteps", "2048", "--seed", "3", "--run-dir", str(run)]) == 0
-    for name in ("config.json", "model.zip", "vecnormalize.pkl", "meta.json", "summary.json",
+    for name in ("config.json", "model.zip", "vecnormalize.json", "meta.json", "summary.json",
                  "evaluations.json", "rollouts.json", "learning_curve.png"):
         assert (run / name).is_file(), name
     assert [s for s, _ in rd.list_checkpoints(run)] == [1024, 2048]

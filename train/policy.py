@@ -1,18 +1,18 @@
 """A trained policy with the SB3 ``predict`` call shape, normalisation folded in.
 
     from train import load_policy
-    policy = load_policy("train/policies/bounding_shield_train")
+    policy = load_policy("bounding_shield_train")     # a shipped policy by name, or a run folder
     env = policy.make_env()              # the benchmark task, shielded if the run says so
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs, deterministic=True)
 
 ``predict`` takes raw observations (one or a batch) and applies the run's saved
 VecNormalize observation statistics itself, so callers never touch VecNormalize.
+Loading unpickles nothing that can run code (``train.sb3_files``, ``train.normstats``).
 """
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 
@@ -71,15 +71,33 @@ class TrainedPolicy:
         return make_env(cfg, training=False, monitor=False, **overrides)
 
 
+def resolve_run_dir(run_dir: str | os.PathLike) -> Path:
+    """A shipped policy's folder for a bare shipped name (``"bounding_none"``), else the path.
+
+    A string without a path separator that names a shipped policy is that policy;
+    write ``./bounding_none`` for a local folder of the same name.
+    """
+    from train.shipped import list_policies, policy_dir
+
+    if isinstance(run_dir, str) and "/" not in run_dir and os.sep not in run_dir \
+            and run_dir in list_policies():
+        return policy_dir(run_dir)
+    return Path(run_dir)
+
+
 def load_policy(run_dir: str | os.PathLike, checkpoint: str | None = None, device: str = "cpu") -> TrainedPolicy:
     """Load a run's final policy (or one of its checkpoints).
 
-    :param run_dir: a run directory written by ``python -m train`` (or a shipped policy folder).
+    :param run_dir: a shipped policy's name (``train.list_policies()``) or a run directory
+        written by ``python -m train``.
     :param checkpoint: None for the final ``model.zip``; ``"latest"`` or a checkpoint folder path.
     :raises CheckpointError: missing or corrupt files, with the path in the message.
     """
-    run_dir = Path(run_dir)
-    cfg = TrainConfig.from_dict(rd.read_json(run_dir / rd.CONFIG, "run config"))
+    run_dir = resolve_run_dir(run_dir)
+    try:
+        cfg = TrainConfig.from_dict(rd.read_json(run_dir / rd.CONFIG, "run config"))
+    except (TypeError, ValueError) as err:
+        raise rd.CheckpointError(f"run config {run_dir / rd.CONFIG} is invalid: {err}") from None
     if checkpoint is None:
         folder = run_dir
     elif checkpoint == "latest":
@@ -91,14 +109,35 @@ def load_policy(run_dir: str | os.PathLike, checkpoint: str | None = None, devic
 
 
 def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu"):
-    """(PPO model, VecNormalize or None, meta) from a folder holding meta.json + files."""
+    """(PPO model, VecNormalize or None, meta) from a folder holding meta.json + files.
+
+    Nothing is unpickled but tensors (``torch.load(weights_only=True)``): the spaces
+    come from meta.json, the statistics from vecnormalize.json, and every pickled entry
+    of the model zip is replaced (``train.sb3_files``).
+
+    :param env: optional env (or VecEnv) whose spaces are used when meta.json has none.
+    """
     from stable_baselines3 import PPO
+
+    from train.sb3_files import UnsafeModelError, load_model
 
     folder = Path(folder)
     meta, blobs = rd.verified_files(folder)
+    spaces = rd.read_spaces(meta, str(folder))
+    if spaces is None and env is not None:
+        spaces = (env.observation_space, env.action_space)
+    if spaces is None:
+        raise rd.CheckpointError(
+            f"{folder / rd.META} records no observation/action spaces (written by an earlier "
+            f"version); if you trust this folder, convert it once: python -m train.convert "
+            f"{folder} --trust-pickle")
     try:
-        model = PPO.load(io.BytesIO(blobs[rd.MODEL]), env=env, device=device)
+        model = load_model(blobs[rd.MODEL], PPO, *spaces, device=device, where=str(folder / rd.MODEL))
+    except UnsafeModelError as err:
+        raise rd.CheckpointError(str(err)) from None
     except Exception as err:  # zip/torch errors vary; say which file and why
         raise rd.CheckpointError(f"cannot load {folder / rd.MODEL}: {type(err).__name__}: {err}") from None
-    vecnorm = rd.load_vecnorm(blobs.get(rd.VECNORM), str(folder))
+    if env is not None:
+        model.set_env(env)
+    vecnorm = rd.load_vecnorm(blobs.get(rd.VECNORM), str(folder), *spaces)
     return model, vecnorm, meta

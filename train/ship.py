@@ -3,7 +3,7 @@
     python -m train.ship /tmp/runs/bounding_none train/policies/bounding_none
     python -m train.ship /tmp/runs/bounding_none train/policies/bounding_shield_deploy --shield deploy
 
-Copied: model.zip, vecnormalize.pkl, meta.json (checksums), config.json, summary.json,
+Copied: model.zip, vecnormalize.json, meta.json (checksums, spaces), config.json, summary.json,
 evaluations.json, rollouts.json, learning_curve.png. ``--shield deploy`` ships a policy
 trained without the shield as the "shield at deployment" variant: the same model files,
 ``config.json`` with ``shield = "deploy"``. Then the shipped policy is evaluated on the
