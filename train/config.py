@@ -84,6 +84,11 @@ class TrainConfig:
             raise ValueError("shield_penalty only applies with shield='train'")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"env_kwargs must be a dict, got {self.env_kwargs!r}")
+        if self.env_id == TUNNEL_ENV_ID:  # each said once: a second copy could disagree
+            for key in ("task", "randomize"):
+                if key in self.env_kwargs:
+                    raise ValueError(f"env_kwargs must not set {key!r} (got {self.env_kwargs[key]!r}): "
+                                     f"it is the {key} field itself (--{key})")
         _int_range("total_timesteps", self.total_timesteps, 1, 10**10)
         _int_range("seed", self.seed, 0, 2**31 - 1)
         _int_range("n_envs", self.n_envs, 1, 256)
