@@ -2,4 +2,9 @@
 
     python -m eval --quick          # a few seeds, prints the Markdown table
     python -m eval --out results/   # full run: table, CSV, JSON, figures
+    import eval; rows = eval.evaluate(policy, cases=("case1",), seeds=3)   # any policy
 """
+
+from eval.api import evaluate
+
+__all__ = ["evaluate"]

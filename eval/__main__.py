@@ -4,8 +4,15 @@
     python -m eval --out results/                # full run: table, CSV, JSON, figures
     python -m eval --controllers mpc_cbf,mpc_cbf:slsqp --cases case1 --seeds 3
     python -m eval --backend ray --address auto  # on a Ray cluster
+    python -m eval --controllers mypkg.mymod:policy,run=runs/x --cases case1,case3
 
-See docs/evaluation.md for the protocols and metric definitions.
+Any policy: ``module:attr`` (a policy object with predict, a callable obs -> action or
+a zero-argument factory), ``run=PATH`` (a python -m train run, an rl-zoo3 run folder or
+a plain SB3 zip; --trust-pickle to read pickled statistics), or in Python
+``eval.evaluate(policy, cases=..., seeds=...)``. The protocols and metric definitions
+are in the installed modules' docs: python -m pydoc eval.protocols (and eval.metrics,
+eval.policies). The learned rows need the learn extra (pip install 'tunnelflight[learn]');
+without it they are skipped and the MPC rows run.
 """
 
 from __future__ import annotations
@@ -19,8 +26,10 @@ from pathlib import Path
 
 from eval import protocols, tables
 from eval.backends import BACKENDS, run_jobs
+from eval.policies import LEARN_EXTRA, import_target
 from eval.runner import learned_tasks
-from eval.specs import ControllerSpec
+from eval.specs import SHIPPED_LEARNED, ControllerSpec
+from train.run_dir import CheckpointError
 
 PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
 FULL_SET = PAPER_SET + ("mpc_cbf@paper",)
@@ -48,6 +57,7 @@ class EvalConfig:
     progress: bool = True
     learned: bool = True  # add the shipped learned policies when present
     env_kwargs: dict = field(default_factory=dict)
+    trust_pickle: bool = False  # run=PATH may read pickles (rl-zoo3 statistics)
 
 
 def _grid(text: str) -> tuple[float, ...]:
@@ -67,7 +77,7 @@ def _grid(text: str) -> tuple[float, ...]:
 
 def _shipped_learned() -> list[str]:
     """The shipped learned policies: ``ppo`` (and ``ppo+shield``, the shield at deployment
-    only) and ``ppo_shield`` (trained behind the shield) when train/policies/ has them."""
+    only) and ``ppo_shield`` (trained behind the shield) when the train package ships them."""
     out = []
     if learned_tasks(ControllerSpec("ppo")):
         out += ["ppo", "ppo+shield"]
@@ -76,16 +86,50 @@ def _shipped_learned() -> list[str]:
     return out
 
 
+def _have_sb3() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _needs_sb3(spec: ControllerSpec) -> bool:
+    return spec.name in SHIPPED_LEARNED or spec.name == "run"
+
+
+def learned_rows(cfg: EvalConfig) -> tuple[list[str], list[str]]:
+    """The shipped learned rows to add (``cfg.learned``), and notes on those skipped."""
+    if not cfg.learned:
+        return [], []
+    rows = [c for c in _shipped_learned() if c not in cfg.controllers]
+    if rows and not _have_sb3():
+        return [], [f"{', '.join(rows)} (the shipped learned policies need stable-baselines3, "
+                    f"the learn extra: {LEARN_EXTRA})"]
+    return rows, []
+
+
+def _csv(option: str, text: str, example: str) -> tuple[str, ...]:
+    items = tuple(c.strip() for c in text.split(",") if c.strip())
+    if not items:
+        raise ValueError(f"{option} names nothing ({text!r}); give a comma list, e.g. {example}")
+    return items
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true",
                    help="a few seeds, short Case II search; prints the table (no files unless --out)")
-    p.add_argument("--out", type=Path, default=None, help="results folder (full run default: results/)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="results folder, checked writable before anything runs (full run default: results/)")
     p.add_argument("--controllers", default=None,
                    help="comma list, e.g. naive_mpc,mpc_hc,mpc_cbf,mpc_cbf:slsqp,mpc_cbf@paper,"
-                        "ppo,ppo_shield,run=PATH,mpc_cbf+shield (default: the paper's three, "
-                        "mpc_cbf@paper and the shipped learned policies)")
+                        "ppo,ppo_shield,run=PATH,mypkg.mymod:policy,mpc_cbf+shield (default: the "
+                        "paper's three, mpc_cbf@paper and the shipped learned policies)")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="let run=PATH read pickles (rl-zoo3's vecnormalize.pkl, pickled entries "
+                        "of a model zip); a pickle can run any code: only for files you trust")
     p.add_argument("--cases", default=None, help="comma list of case1,case2,case3 (default: all)")
     p.add_argument("--seeds", type=int, default=None, help="Case I/III seeds (full 10, quick 2)")
     p.add_argument("--hover-seeds", type=int, default=None, help="Case II seeds (full 3, quick 1)")
@@ -119,31 +163,32 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         figures=not args.no_figures and not (quick and args.out is None),
         learned=not args.no_learned and not quick and args.controllers is None,
     )
-    if args.controllers:
-        cfg.controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-    if args.cases:
-        cfg.cases = tuple(c.strip() for c in args.cases.split(",") if c.strip())
+    if args.controllers is not None:
+        cfg.controllers = _csv("--controllers", args.controllers, "naive_mpc,mpc_cbf")
+    if args.cases is not None:
+        cfg.cases = _csv("--cases", args.cases, "case1,case3")
         bad = [c for c in cfg.cases if c not in protocols.CASES]
         if bad:
-            raise SystemExit(f"--cases must be among {protocols.CASES}, got {bad}")
+            raise ValueError(f"--cases must be among {protocols.CASES}, got {bad}")
     for name in ("seeds", "hover_seeds", "steps", "hover_steps"):
         v = getattr(args, name)
         if v is not None:
             if v < 1:
-                raise SystemExit(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
             setattr(cfg, name, v)
     if args.seed_start < 0:
-        raise SystemExit(f"--seed-start must be >= 0, got {args.seed_start}")
+        raise ValueError(f"--seed-start must be >= 0, got {args.seed_start}")
     if args.workers is not None and args.workers < 1:
-        raise SystemExit(f"--workers must be >= 1, got {args.workers}")
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if not args.hover_tol > 0:
-        raise SystemExit(f"--hover-tol must be > 0, got {args.hover_tol}")
+        raise ValueError(f"--hover-tol must be > 0, got {args.hover_tol}")
     if args.hover_grid is not None:
         cfg.hover_grid_m = args.hover_grid
     cfg.seed_start = args.seed_start
     cfg.hover_tol_m = args.hover_tol
     cfg.backend, cfg.workers, cfg.address = args.backend, args.workers, args.address
     cfg.progress = not args.no_progress
+    cfg.trust_pickle = args.trust_pickle
     return cfg
 
 
@@ -154,13 +199,23 @@ def validate(cfg: EvalConfig) -> list[ControllerSpec]:
     """
     from tunnel_env.config import TunnelFlightConfig
 
-    labels = list(cfg.controllers)
-    if cfg.learned:
-        labels += [c for c in _shipped_learned() if c not in labels]
-    specs = [ControllerSpec.parse(c) for c in labels]
+    labels = list(cfg.controllers) + learned_rows(cfg)[0]
+    specs = [ControllerSpec.parse(c, trust_pickle=cfg.trust_pickle) for c in labels]
+    sb3 = _have_sb3()
     for spec in specs:
+        if _needs_sb3(spec) and not sb3:
+            raise ValueError(f"controller {spec.label!r} needs stable-baselines3, the learn extra: "
+                             f"{LEARN_EXTRA}")
+        if spec.name == "import":
+            import_target(spec.target)  # fail here, not in a worker
+        if spec.name == "run":  # load it once here: a bad or untrusted file fails before any job
+            from eval.policies import load_files
+
+            wanted = [protocols.CASE_TASK[c] for c in cfg.cases]
+            run_tasks = learned_tasks(spec)
+            load_files(spec, next((t for t in wanted if t in run_tasks), sorted(run_tasks)[0]))
         if not spec.scripted and not learned_tasks(spec):
-            raise FileNotFoundError(f"controller {spec.label!r}: no shipped policy under train/policies/")
+            raise FileNotFoundError(f"controller {spec.label!r}: no shipped policy in the train package")
     for case in cfg.cases:
         if case == "case2":
             for surf in protocols.HOVER_SURFACES:  # the grid's top must fit the tunnel
@@ -177,7 +232,7 @@ def evaluate(cfg: EvalConfig) -> dict:
     labels = [s.label for s in specs]
     seeds = range(cfg.seed_start, cfg.seed_start + cfg.seeds)
     jobs: list = []
-    skipped: list[str] = []
+    skipped: list[str] = learned_rows(cfg)[1]
     for case in ("case1", "case3"):
         if case not in cfg.cases:
             continue
@@ -188,8 +243,10 @@ def evaluate(cfg: EvalConfig) -> dict:
         jobs += protocols.episode_jobs(case, case_specs, seeds, cfg.steps,
                                        record_seed=cfg.seed_start, extra_kwargs=cfg.env_kwargs)
     if "case2" in cfg.cases:
-        # Learned policies were trained for Case I/III; Case II is for the scripted ones.
-        hover_specs = [s for s in specs if s.scripted]
+        # The shipped learned policies were trained for Case I/III; Case II flies those
+        # that may hover (scripted, imported and task-free policies, hover runs).
+        hover_specs = [s for s in specs if "hover" in learned_tasks(s)]
+        skipped += [f"{s.label} (case2: no policy for hover)" for s in specs if s not in hover_specs]
         jobs += protocols.hover_jobs(hover_specs, range(cfg.seed_start, cfg.seed_start + cfg.hover_seeds),
                                      grid_m=cfg.hover_grid_m, max_episode_steps=cfg.hover_steps,
                                      tol_m=cfg.hover_tol_m, extra_kwargs=cfg.env_kwargs)
@@ -272,15 +329,25 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     return out
 
 
+def _fail(message: str) -> None:
+    """One line on stderr, exit status 2, no traceback."""
+    print(f"python -m eval: error: {' '.join(message.split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    cfg = config_from_args(args)
     try:
+        cfg = config_from_args(args)
         validate(cfg)
-    except (ValueError, TypeError, FileNotFoundError) as err:
-        parser.error(str(err))  # exit status 2 with the message, no traceback
+        if cfg.out is not None:  # before the evaluation, not after it has run
+            from train.preflight import check_writable
+
+            check_writable(cfg.out, "--out")
+    except (ValueError, TypeError, FileNotFoundError, KeyError, CheckpointError) as err:
+        _fail(str(err.args[0]) if isinstance(err, KeyError) else str(err))
     res = evaluate(cfg)
     print(res["table"])
     for note in res["skipped"]:

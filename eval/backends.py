@@ -127,12 +127,15 @@ def run_ray(jobs: Sequence, address: str | None = None, workers: int | None = No
 
 
 def run_jobs(jobs: Sequence, backend: str = "local", workers: int | None = None,
-             address: str | None = None, progress: bool = False) -> list:
-    """Dispatch to a backend by name (``serial``, ``local`` or ``ray``)."""
+             address: str | None = None, progress: bool = False, fn: Callable = run_job) -> list:
+    """Dispatch to a backend by name (``serial``, ``local`` or ``ray``).
+
+    :param fn: what runs each job (default ``run_job``; must pickle for local and ray).
+    """
     if backend == "serial":
-        return run_serial(jobs, progress)
+        return run_serial(jobs, progress, fn)
     if backend == "local":
-        return run_local(jobs, workers, progress)
+        return run_local(jobs, workers, progress, fn)
     if backend == "ray":
-        return run_ray(jobs, address, workers, progress)
+        return run_ray(jobs, address, workers, progress, fn)
     raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")

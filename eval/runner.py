@@ -8,7 +8,6 @@ when recorded, NumPy arrays), so results cross process and Ray boundaries unchan
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -16,8 +15,6 @@ from eval import metrics
 from eval.protocols import hover_passes, search_min_safe_distance
 from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
-# Where shipped learned policies live (train/policies/<task>_<shield mode>/).
-SHIPPED_POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policies"
 # Summary fields that measure wall-clock time: they differ between runs and backends.
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")
 
@@ -37,50 +34,63 @@ def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
     return env
 
 
-def _shipped_runs() -> list[tuple[Path, dict]]:
-    import json
+def shipped_policy_name(name: str, task: str) -> str:
+    """The shipped policy for ``ppo`` (trained without shield) or ``ppo_shield`` (trained
+    behind it), found by the task and shield mode in each shipped config.json."""
+    from train.shipped import policy_configs
 
-    out = []
-    for cfg in sorted(SHIPPED_POLICY_DIR.glob("*/config.json")):
-        out.append((cfg.parent, json.loads(cfg.read_text())))
-    return out
-
-
-def shipped_policy_dir(name: str, task: str) -> Path:
-    """The shipped run folder for ``ppo`` (trained without shield) or ``ppo_shield``
-    (trained behind it), found by the task and shield mode in each run's config.json."""
     mode = "none" if name == "ppo" else "train"
-    runs = _shipped_runs()
-    match = [d for d, c in runs if c.get("task", "bounding") == task and c.get("shield", "none") == mode]
+    runs = policy_configs()
+    match = [n for n, c in runs if c.get("task", "bounding") == task and c.get("shield", "none") == mode]
     if not match:
-        have = [f"{d.name} (task={c.get('task')}, shield={c.get('shield')})" for d, c in runs]
+        have = [f"{n} (task={c.get('task')}, shield={c.get('shield')})" for n, c in runs]
         raise FileNotFoundError(
-            f"no shipped policy for controller {name!r} on task {task!r} (shield={mode!r}) "
-            f"under {SHIPPED_POLICY_DIR}; shipped: {have}"
+            f"no shipped policy for controller {name!r} on task {task!r} (shield={mode!r}); "
+            f"shipped: {have}"
         )
-    return match[0]  # sorted by folder name: the same choice every time
-
-
-def learned_run_dir(spec: ControllerSpec, task: str) -> Path:
-    """The run folder of a learned controller for a task."""
-    return Path(spec.run_dir) if spec.name == "run" else shipped_policy_dir(spec.name, task)
+    return match[0]  # sorted by name: the same choice every time
 
 
 def learned_tasks(spec: ControllerSpec) -> set[str]:
-    """Tasks a learned controller has a policy for (a run is trained on one task)."""
-    import json
+    """Tasks a controller has a policy for (a run is trained on one task; see eval.policies)."""
+    from eval.policies import tasks
 
+    return set(tasks(spec))
+
+
+def load_controller(spec: ControllerSpec, task: str, policy=None):
+    """(policy, shield, env keywords to add) for a non-scripted controller on ``task``.
+
+    :param policy: the in-process policy of an ``object`` spec.
+    """
+    from eval import policies
+
+    if spec.name == "object":
+        if policy is None:
+            raise ValueError(f"controller {spec.label!r} is an in-process policy object; a worker "
+                             "cannot rebuild it (pass it to eval.evaluate, or name it module:attr)")
+        return policies.as_policy(policy), spec.shield, {}
+    if spec.name == "import":
+        return policies.import_target(spec.target), spec.shield, {}
     if spec.name == "run":
-        cfg = Path(spec.run_dir) / "config.json"
-        if not cfg.exists():
-            raise FileNotFoundError(f"controller {spec.label!r}: no run config at {cfg}")
-        return {json.loads(cfg.read_text()).get("task", "bounding")}
-    mode = "none" if spec.name == "ppo" else "train"
-    return {c.get("task", "bounding") for _, c in _shipped_runs() if c.get("shield", "none") == mode}
+        loaded = policies.load_files(spec, task)
+    else:  # ppo / ppo_shield: a shipped policy
+        from train import load_policy
+
+        p = load_policy(shipped_policy_name(spec.name, task))
+        loaded = policies.LoadedPolicy(p, p.config.task, bool(p.shield_at_eval), dict(p.config.env_kwargs))
+    if loaded.task is not None and loaded.task != task:
+        raise ValueError(f"controller {spec.label!r} was trained for task {loaded.task!r}, "
+                         f"not {task!r}")
+    # a policy trained behind the shield is evaluated behind it too (its run says so)
+    return loaded.policy, spec.shield or loaded.shield, loaded.env_kwargs
 
 
-def run_episode(job: EpisodeJob) -> dict:
-    """Fly one episode; return ``{"summary": {...}, "arrays": {...} | None}``."""
+def run_episode(job: EpisodeJob, policy=None) -> dict:
+    """Fly one episode; return ``{"summary": {...}, "arrays": {...} | None}``.
+
+    :param policy: the in-process policy of an ``object`` controller (see eval.evaluate).
+    """
     spec = job.controller
     kwargs = job.kwargs
     task = kwargs.get("task", "bounding")
@@ -92,17 +102,9 @@ def run_episode(job: EpisodeJob) -> dict:
                                        solver=spec.solver)
         shield = spec.shield
     else:
-        from train import load_policy
-
-        policy = load_policy(learned_run_dir(spec, task))
-        run_task = policy.config.task
-        if run_task != task:
-            raise ValueError(f"controller {spec.label!r} was trained for task {run_task!r}, "
-                             f"not {task!r}")
+        policy, shield, run_kwargs = load_controller(spec, task, policy)
         # the run's own env keywords (e.g. lookahead_steps) fix its observation size
-        kwargs = {**policy.config.env_kwargs, **kwargs, "randomize": False}
-        # a policy trained behind the shield is evaluated behind it too (its run says so)
-        shield = spec.shield or bool(policy.shield_at_eval)
+        kwargs = {**run_kwargs, **kwargs, "randomize": False}
         env = make_env(kwargs, job.max_episode_steps, shield)
     try:
         return _fly(env, policy, job, shield)
@@ -201,7 +203,7 @@ def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: 
     return s
 
 
-def run_hover_search(job: HoverSearchJob) -> dict:
+def run_hover_search(job: HoverSearchJob, policy=None) -> dict:
     """Case II for one (controller, surface, seed): walk the grid down to the first failure.
 
     The top of the grid is the reference hover (proximity effects negligible there).
@@ -218,7 +220,7 @@ def run_hover_search(job: HoverSearchJob) -> dict:
         ep = EpisodeJob(job.controller, tuple(sorted(kw.items())), job.seed,
                         job.max_episode_steps, record=True, case="case2",
                         steady_fraction=job.steady_fraction)
-        res = run_episode(ep)
+        res = run_episode(ep, policy)
         summary, arrays = res["summary"], res["arrays"]
         err = arrays["pos_m"] - arrays["ref_pos_m"]
         if not baseline:
@@ -245,13 +247,16 @@ def run_hover_search(job: HoverSearchJob) -> dict:
     return {"summary": summary, "levels": levels}
 
 
-def run_job(job: EpisodeJob | HoverSearchJob) -> dict:
-    """Entry point for every backend; adds the job's wall time (``job_wall_s``)."""
+def run_job(job: EpisodeJob | HoverSearchJob, policy=None) -> dict:
+    """Entry point for every backend; adds the job's wall time (``job_wall_s``).
+
+    :param policy: the in-process policy of an ``object`` controller, else None.
+    """
     t0 = time.perf_counter()
     if isinstance(job, HoverSearchJob):
-        out = run_hover_search(job)
+        out = run_hover_search(job, policy)
     elif isinstance(job, EpisodeJob):
-        out = run_episode(job)
+        out = run_episode(job, policy)
     else:
         raise TypeError(f"run_job takes an EpisodeJob or HoverSearchJob, got {type(job).__name__}")
     out["summary"]["job_wall_s"] = time.perf_counter() - t0

@@ -8,9 +8,14 @@ Controller text syntax (the CLI's ``--controllers``)::
     naive_mpc | mpc_hc | mpc_cbf        scripted MPC (baselines.make_policy)
     mpc_cbf:slsqp                       ... with the paper's SciPy SLSQP solver (default qp)
     mpc_cbf@paper                       ... with the paper's printed CBF parameters
-    ppo | ppo_shield                    a learned policy shipped under train/policies/
-    run=PATH                            a learned policy from any run directory
+    ppo | ppo_shield                    a learned policy shipped with the train package
+    run=PATH                            a python -m train run folder, an rl-zoo3 run folder
+                                        or a plain SB3 model zip (eval.policies)
+    module.path:attr                    any policy object, callable obs -> action or
+                                        zero-argument factory, imported in the worker
     <any of the above>+shield           wrapped in the CBF shield at deployment
+
+(``object`` specs stand for a policy object handed to ``eval.evaluate`` in-process.)
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from dataclasses import dataclass, field
 
 SCRIPTED = ("naive_mpc", "mpc_hc", "mpc_cbf")
 SHIPPED_LEARNED = ("ppo", "ppo_shield")
+OUTSIDE = ("import", "object")  # a policy named by module:attr, or handed over in-process
 SOLVERS = ("qp", "slsqp")
 PRESETS = ("default", "paper")
 
@@ -27,11 +33,15 @@ PRESETS = ("default", "paper")
 class ControllerSpec:
     """One controller, by name.
 
-    :param name: ``naive_mpc``, ``mpc_hc``, ``mpc_cbf``, ``ppo``, ``ppo_shield`` or ``run``.
+    :param name: ``naive_mpc``, ``mpc_hc``, ``mpc_cbf``, ``ppo``, ``ppo_shield``, ``run``,
+        ``import`` or ``object``.
     :param solver: scripted only: ``qp`` (PIQP fast path) or ``slsqp`` (paper path).
     :param preset: scripted only: CBF parameters, ``default`` or ``paper``.
-    :param run_dir: ``run`` only: the training run directory to load.
+    :param run_dir: ``run`` only: the run folder or model zip to load.
     :param shield: wrap the env in the CBF shield at deployment.
+    :param target: ``import``: ``module:attr``; ``object``: the label of the in-process policy.
+    :param trust_pickle: ``run`` only: allow reading pickles (rl-zoo3's vecnormalize.pkl,
+        pickled entries of a model zip); not part of the label.
     """
 
     name: str
@@ -39,9 +49,11 @@ class ControllerSpec:
     preset: str = "default"
     run_dir: str | None = None
     shield: bool = False
+    target: str | None = None
+    trust_pickle: bool = False
 
     def __post_init__(self) -> None:
-        allowed = SCRIPTED + SHIPPED_LEARNED + ("run",)
+        allowed = SCRIPTED + SHIPPED_LEARNED + ("run",) + OUTSIDE
         if self.name not in allowed:
             raise ValueError(f"controller name must be one of {allowed}, got {self.name!r}")
         if self.solver not in SOLVERS:
@@ -54,6 +66,11 @@ class ControllerSpec:
             raise ValueError(f"run_dir is only for 'run' controllers, got it for {self.name!r}")
         if self.name not in SCRIPTED and (self.solver, self.preset) != ("qp", "default"):
             raise ValueError(f"solver and preset apply to scripted controllers only, not {self.name!r}")
+        if (self.name in OUTSIDE) != bool(self.target):
+            raise ValueError(f"controller target (module:attr or label) is for import/object "
+                             f"controllers only; got target={self.target!r} for {self.name!r}")
+        if self.trust_pickle and self.name != "run":
+            raise ValueError(f"trust_pickle applies to run=PATH controllers only, not {self.name!r}")
 
     @property
     def scripted(self) -> bool:
@@ -62,7 +79,12 @@ class ControllerSpec:
     @property
     def label(self) -> str:
         """Canonical text form; ``ControllerSpec.parse(spec.label) == spec``."""
-        text = f"run={self.run_dir}" if self.name == "run" else self.name
+        if self.name == "run":
+            text = f"run={self.run_dir}"
+        elif self.name in OUTSIDE:
+            text = str(self.target)
+        else:
+            text = self.name
         if self.solver != "qp":
             text += f":{self.solver}"
         if self.preset != "default":
@@ -72,14 +94,20 @@ class ControllerSpec:
         return text
 
     @classmethod
-    def parse(cls, text: str) -> ControllerSpec:
-        """Parse the syntax in the module docstring; errors name the allowed forms."""
+    def parse(cls, text: str, trust_pickle: bool = False) -> ControllerSpec:
+        """Parse the syntax in the module docstring; errors name the allowed forms.
+
+        :param trust_pickle: set it on ``run=PATH`` specs (ignored for the others).
+        """
         rest = text.strip()
         shield = rest.endswith("+shield")
         if shield:
             rest = rest[: -len("+shield")]
         if rest.startswith("run="):
-            return cls(name="run", run_dir=rest[len("run="):], shield=shield)
+            return cls(name="run", run_dir=rest[len("run="):], shield=shield, trust_pickle=trust_pickle)
+        head = rest.split(":", 1)[0]
+        if ":" in rest and "@" not in rest and head not in SCRIPTED + SHIPPED_LEARNED:
+            return cls(name="import", target=rest, shield=shield)
         preset = "default"
         if "@" in rest:
             rest, preset = rest.split("@", 1)
