@@ -285,7 +285,7 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
         "\nCells: mean ± half-width of the 95 % confidence interval over seeds (Student t); "
         "`yes k/n`: k of n seeds. Case II: minimum safe hover distance (m); `(k/n)`: only k of "
         "n searches found one (the top of the grid failed in the others). c_e and c_s are "
-        "per-step means (docs/evaluation.md). Paper columns: Table III as printed.\n"
+        "per-step means (python -m pydoc eval.metrics). Paper columns: Table III as printed.\n"
     )
     notes = "".join(f"\nskipped: {n}" for n in res["skipped"])
     (out / "table.md").write_text(header + res["table"] + "\n" + legend + notes + ("\n" if notes else ""))

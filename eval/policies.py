@@ -72,6 +72,8 @@ def as_policy(obj: Any):
 
     :raises TypeError: neither a ``predict`` method nor callable.
     """
+    if isinstance(obj, type):
+        raise TypeError(f"got the class {obj.__name__}, not a policy: pass an instance")
     if callable(getattr(obj, "predict", None)):
         return obj
     if callable(obj):
@@ -107,7 +109,7 @@ def import_target(target: str):
         except AttributeError:
             raise PolicyLoadError(f"controller {target!r}: module {module_name!r} has no "
                                   f"attribute {attr!r}") from None
-    if callable(getattr(obj, "predict", None)):
+    if not isinstance(obj, type) and callable(getattr(obj, "predict", None)):
         return obj
     # a class, or a function without required arguments, is a factory; one argument: obs -> action
     if isinstance(obj, type) or (callable(obj) and _required_positional(obj) == 0):

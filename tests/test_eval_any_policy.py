@@ -91,6 +91,8 @@ def test_evaluate_rejects_bad_arguments(kwargs, needle):
         tf_eval.evaluate(Hover(), **kwargs)
     with pytest.raises(TypeError, match="needs a predict"):
         tf_eval.evaluate(42, cases=("case1",), seeds=1)
+    with pytest.raises(TypeError, match="pass an instance"):
+        tf_eval.evaluate(Hover, cases=("case1",), seeds=1)
 
 
 # ---- module:attr on the command line ----------------------------------------------------------
@@ -118,7 +120,7 @@ def test_module_attr_specs_on_the_command_line(user_module, tmp_path, capsys):
     from eval.__main__ import main
 
     out = tmp_path / "out"
-    ctrls = "my_tf_policies:policy,my_tf_policies:make,my_tf_policies:act"
+    ctrls = "my_tf_policies:policy,my_tf_policies:make,my_tf_policies:act,my_tf_policies:Up"
     assert main(SHORT + ["--controllers", ctrls, "--out", str(out)]) == 0
     header = (out / "table.md").read_text().splitlines()[1]
     for c in ctrls.split(","):
@@ -129,6 +131,7 @@ def test_module_attr_specs_on_the_command_line(user_module, tmp_path, capsys):
     assert sorted(e["controller"] for e in eps) == sorted(ctrls.split(","))
     _assert_rows_equal(eps[:1], eps[1:2])
     _assert_rows_equal(eps[:1], eps[2:3])
+    _assert_rows_equal(eps[:1], eps[3:4])  # a class is a factory
     # and in Python, by the same string
     rows = tf_eval.evaluate("my_tf_policies:act", cases=("case1",), seeds=1, steps=10)
     assert rows[0]["controller"] == "my_tf_policies:act"

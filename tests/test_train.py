@@ -248,22 +248,36 @@ def test_tunnelflight_shielded_run_saves_loads_and_evaluates(tmp_path):
 
 
 def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
+    """The docs' rl-zoo3 command, from a folder outside the repository, with the shipped
+    hyperparameter file found by name; then the folder it writes is scored by eval."""
     pytest.importorskip("rl_zoo3")
     import subprocess
     import sys
     from pathlib import Path
 
-    conf = Path(__file__).resolve().parents[1] / "train" / "hyperparams" / "ppo_shield.yml"
+    from train import hyperparams_path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    conf = subprocess.run([sys.executable, "-m", "train", "--print-hyperparams", "ppo_shield"],
+                          capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
+    assert conf.returncode == 0 and Path(conf.stdout.strip()) == hyperparams_path("ppo_shield")
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "TunnelFlight-v0",
-           "--gym-packages", "tunnel_env", "--conf-file", str(conf), "-n", "256", "-f", str(tmp_path),
-           "--eval-freq", "-1", "--seed", "0", "--env-kwargs", "task:'proximity'",
+           "--gym-packages", "tunnel_env", "--conf-file", conf.stdout.strip(), "-n", "256",
+           "-f", str(tmp_path / "logs"), "--eval-freq", "-1", "--seed", "0",
+           "--env-kwargs", "task:'proximity'",
            "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1"]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300,
-                         cwd=Path(__file__).resolve().parents[1])
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     saved = list(tmp_path.rglob("TunnelFlight-v0.zip"))
     assert len(saved) == 1
     assert list(tmp_path.rglob("vecnormalize.pkl"))  # normalize: true in the yml
+    import eval as tf_eval
+
+    rows = tf_eval.evaluate(f"run={saved[0].parent}", cases=("case1", "case3"), seeds=1, steps=10,
+                            trust_pickle=True)  # rl-zoo3 pickles its statistics
+    assert [r["case"] for r in rows] == ["case3"]  # trained for proximity only
+    assert rows[0]["shield"] is True and rows[0]["steps"] >= 1  # ppo_shield.yml's env_wrapper
 
 
 # ---- the shipped policies -----------------------------------------------------------------

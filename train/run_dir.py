@@ -1,6 +1,6 @@
 """The run directory: configuration, checkpoints, evaluations, final model; atomic writes.
 
-Layout (``docs/training.md``)::
+Layout::
 
     run_dir/config.json                 TrainConfig, written at the start
     run_dir/checkpoints/step_<N>/       model.zip, vecnormalize.json, meta.json (written last)
