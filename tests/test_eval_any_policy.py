@@ -232,7 +232,7 @@ def test_rl_zoo3_folder_needs_trust_for_its_pickle_then_scores(tmp_path, capsys)
 
     run, model, venv = _zoo_folder(tmp_path, shield=True)
     argv = ["--controllers", f"run={run}", "--cases", "case3", "--seeds", "1", "--steps", "10",
-            "--no-progress", "--backend", "serial", "--no-figures"]
+            "--no-progress", "--backend", "serial", "--no-figures", "--out", str(tmp_path / "out")]
     with pytest.raises(SystemExit) as exc:
         main(argv)
     assert exc.value.code == 2
@@ -326,3 +326,25 @@ def test_eval_without_the_learn_extra_runs_the_mpc_rows(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2
     assert "controller 'ppo' needs stable-baselines3" in _one_line_error(out.stderr)
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [(lambda m: m.write_text("{not json"), "checkpoint meta is corrupt"),
+     (lambda m: m.write_text('{"files": {"model.zip": "00"}}'), "'num_timesteps' must be an int"),
+     (lambda m: m.write_text("[]"), "must be a JSON object")],
+)
+def test_malformed_run_folder_is_one_line_before_any_job(edit, needle, tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    import shutil
+
+    from eval.__main__ import main
+    from train.shipped import policy_dir
+
+    run = tmp_path / "run"
+    shutil.copytree(policy_dir("bounding_none"), run)
+    edit(run / "meta.json")
+    with pytest.raises(SystemExit) as exc:
+        main(SHORT + ["--controllers", f"run={run}"])
+    assert exc.value.code == 2
+    assert needle in _one_line_error(capsys.readouterr().err)
