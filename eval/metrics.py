@@ -84,6 +84,38 @@ def tracking_error_rms_m(pos_m, ref_pos_m) -> float:
     return float(np.sqrt(np.mean(np.sum((p - r) ** 2, axis=1))))
 
 
+def project_into_ball_m(points_m, center_m, radius_m: float) -> np.ndarray:
+    """Nearest point of the ball ||q − c_k|| <= r to each p_k (p_k itself when inside), m.
+
+    Case I's reference leaves the moving safe sphere by design; projected, it is the
+    closest a controller that keeps the sphere can get to it at each step.
+
+    :param points_m: (N, 3) points (e.g. the reference), m.
+    :param center_m: (N, 3) ball centre at the same steps, m.
+    :param radius_m: ball radius, m, > 0.
+    """
+    p = _as_2d("points_m", points_m, 3)
+    c = _as_2d("center_m", center_m, 3)
+    if c.shape != p.shape:
+        raise ValueError(f"center_m shape {c.shape} must match points_m shape {p.shape}")
+    if not radius_m > 0:
+        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    d = p - c
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    scale = np.minimum(1.0, radius_m / np.maximum(n, 1e-300))  # 1 inside, r/||d|| outside
+    return c + d * scale
+
+
+def tracking_error_projected_rms_m(pos_m, ref_pos_m, center_m, radius_m: float) -> float:
+    """T_e against the reference projected into the moving ball, m (Case I).
+
+    sqrt(1/N Σ ||p_k − Π_k(p^d_k)||²) with Π_k the projection onto the ball of radius r
+    around c_k (:func:`project_into_ball_m`). Unlike the raw T_e it does not reward a
+    controller for following the reference out of the sphere.
+    """
+    return tracking_error_rms_m(pos_m, project_into_ball_m(ref_pos_m, center_m, radius_m))
+
+
 def control_effort(u) -> float:
     """c_e = 1/N Σ ||u_k||² (per-step mean of the paper's sum; see module docstring).
 
@@ -176,6 +208,91 @@ def paired_deviation_rms_m(err_m, baseline_err_m, fraction: float = 0.5) -> floa
     b = _as_2d("baseline_err_m", baseline_err_m, 3)
     n = min(e.shape[0], b.shape[0])
     return steady_state_error_m(e[:n], b[:n], fraction)
+
+
+# ---- Case II: distance to the surface and the hover verdict --------------------------------
+CENTRE_DISTANCE_SURFACES = ("ground", "ceiling", "sidewall", "wall_left", "wall_right")
+
+
+def centre_distance_m(pos_m, surface: str, width_m: float, height_m: float) -> np.ndarray:
+    """Distance of the vehicle CENTRE's coordinate to a surface per step, m (paper Table III).
+
+    ground: z; ceiling: H − z; sidewall (= wall_left, y = 0): y; wall_right: W − y. This
+    is the quantity the paper reports for Case II (z_d, h − z_d, y_d, b − y_d); the
+    envelope clearance is smaller by the vehicle's half extent toward that surface.
+
+    :param pos_m: (N, 3) vehicle centre, m.
+    :param surface: one of ``CENTRE_DISTANCE_SURFACES``.
+    :param width_m: tunnel width W (walls at y = 0 and y = W), m, > 0.
+    :param height_m: tunnel height H (ground z = 0, ceiling z = H), m, > 0.
+    """
+    p = _as_2d("pos_m", pos_m, 3)
+    if not (width_m > 0 and height_m > 0):
+        raise ValueError(f"width_m and height_m must be > 0, got {width_m}, {height_m}")
+    if surface == "ground":
+        return p[:, 2].copy()
+    if surface == "ceiling":
+        return height_m - p[:, 2]
+    if surface in ("sidewall", "wall_left"):
+        return p[:, 1].copy()
+    if surface == "wall_right":
+        return width_m - p[:, 1]
+    raise ValueError(f"surface must be one of {CENTRE_DISTANCE_SURFACES}, got {surface!r}")
+
+
+def paired_deviation_m(err_m, baseline_err_m) -> np.ndarray:
+    """δ_k = ||e_k − e⁰_k|| over the common steps, m (Case II).
+
+    :param err_m: (N, 3) position error p_k − p_ref_k of the hover under test, m.
+    :param baseline_err_m: (M, 3) position error of the reference hover (same seed), m.
+    """
+    e = _as_2d("err_m", err_m, 3)
+    b = _as_2d("baseline_err_m", baseline_err_m, 3)
+    n = min(e.shape[0], b.shape[0])
+    return np.linalg.norm(e[:n] - b[:n], axis=1)
+
+
+def hover_stability(deviation_m, window_fraction: float, bound_m: float, growth_ratio: float,
+                    growth_slack_m: float) -> dict:
+    """Case II "stable hover": the deviation over the hold's last part is bounded and not growing.
+
+    The window is the last ``window_fraction`` of the steps, split into an early and a late
+    half (the late half gets the odd step). With δ the deviation:
+
+    - bounded: max δ over the window <= ``bound_m``;
+    - growing: RMS δ over the late half > ``growth_ratio`` × RMS δ over the early half
+      + ``growth_slack_m`` (the slack keeps small wind-driven wobbles from counting);
+    - stable = bounded and not growing.
+
+    :param deviation_m: (N,) deviation per step, m (e.g. :func:`paired_deviation_m`), N >= 2.
+    :param window_fraction: share of the steps, counted from the end, in (0, 1].
+    :param bound_m: largest deviation allowed in the window, m, > 0.
+    :param growth_ratio: late/early RMS ratio that counts as growth, >= 1.
+    :param growth_slack_m: absolute growth always allowed, m, >= 0.
+    :return: ``stable``, ``bounded``, ``growing``, ``peak_m``, ``rms_early_m``, ``rms_late_m``.
+    """
+    d = _as_1d("deviation_m", deviation_m)
+    if d.shape[0] < 2:
+        raise ValueError(f"deviation_m needs at least 2 steps, got {d.shape[0]}")
+    if not 0.0 < window_fraction <= 1.0:
+        raise ValueError(f"window_fraction must be in (0, 1], got {window_fraction}")
+    if not bound_m > 0:
+        raise ValueError(f"bound_m must be > 0, got {bound_m}")
+    if not growth_ratio >= 1.0:
+        raise ValueError(f"growth_ratio must be >= 1, got {growth_ratio}")
+    if not growth_slack_m >= 0:
+        raise ValueError(f"growth_slack_m must be >= 0, got {growth_slack_m}")
+    n = d.shape[0]
+    w = d[n - max(2, int(round(window_fraction * n))):]
+    early, late = w[: w.shape[0] // 2], w[w.shape[0] // 2:]
+    rms_early = float(np.sqrt(np.mean(early**2)))
+    rms_late = float(np.sqrt(np.mean(late**2)))
+    peak = float(w.max())
+    bounded = peak <= bound_m
+    growing = rms_late > growth_ratio * rms_early + growth_slack_m
+    return {"stable": bool(bounded and not growing), "bounded": bool(bounded),
+            "growing": bool(growing), "peak_m": peak, "rms_early_m": rms_early,
+            "rms_late_m": rms_late}
 
 
 # ---- computation and shield --------------------------------------------------------------

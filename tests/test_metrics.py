@@ -86,6 +86,94 @@ def test_paired_deviation_cancels_the_common_part():
     assert m.paired_deviation_rms_m(near[:4] + 0.3, wobble, 0.5) == pytest.approx(0.3 * math.sqrt(3))
 
 
+def test_projection_into_the_ball():
+    # ball of radius 1 around (1, 0, 0), then around (0, 0, 0)
+    center = np.array([[1.0, 0, 0], [0.0, 0, 0], [0.0, 0, 0]])
+    pts = np.array([[1.5, 0, 0], [0.0, 3.0, 4.0], [0.0, 0, 0]])
+    proj = m.project_into_ball_m(pts, center, 1.0)
+    np.testing.assert_allclose(proj[0], [1.5, 0, 0])  # inside: unchanged
+    np.testing.assert_allclose(proj[1], [0.0, 0.6, 0.8])  # outside: onto the surface, same ray
+    np.testing.assert_allclose(proj[2], [0.0, 0, 0])  # at the centre: no division by zero
+    # T_e against the projection: the vehicle at the centre is 1 m from the projected point
+    # at step 1 and 0.5 m at step 0, 0 at step 2: sqrt((0.25 + 1) / 3)
+    assert m.tracking_error_projected_rms_m(center, pts, center, 1.0) == pytest.approx(math.sqrt(1.25 / 3))
+    # a vehicle on the raw reference outside the ball is penalised, one on the projection is not
+    assert m.tracking_error_projected_rms_m(proj, pts, center, 1.0) == 0.0
+    assert m.tracking_error_projected_rms_m(pts, pts, center, 1.0) == pytest.approx(4.0 / math.sqrt(3))
+    with pytest.raises(ValueError, match="radius_m"):
+        m.project_into_ball_m(pts, center, 0.0)
+    with pytest.raises(ValueError, match="center_m"):
+        m.project_into_ball_m(pts, center[:2], 1.0)
+
+
+def test_centre_distance_per_surface():
+    # tunnel W = 2, H = 3; centre at y = 0.4, z = 0.7
+    p = np.array([[5.0, 0.4, 0.7]])
+    assert m.centre_distance_m(p, "ground", 2.0, 3.0)[0] == pytest.approx(0.7)
+    assert m.centre_distance_m(p, "ceiling", 2.0, 3.0)[0] == pytest.approx(2.3)
+    assert m.centre_distance_m(p, "sidewall", 2.0, 3.0)[0] == pytest.approx(0.4)
+    assert m.centre_distance_m(p, "wall_left", 2.0, 3.0)[0] == pytest.approx(0.4)
+    assert m.centre_distance_m(p, "wall_right", 2.0, 3.0)[0] == pytest.approx(1.6)
+    with pytest.raises(ValueError, match="surface"):
+        m.centre_distance_m(p, "floor", 2.0, 3.0)
+    with pytest.raises(ValueError, match="width_m"):
+        m.centre_distance_m(p, "ground", 0.0, 3.0)
+
+
+def test_paired_deviation_per_step():
+    e = np.array([[0.0, 0, 0.3], [0.0, 0.4, 0.3], [1.0, 0, 0]])
+    b = np.array([[0.0, 0, 0.0], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(m.paired_deviation_m(e, b), [0.3, 0.5])  # over the common 2 steps
+
+
+def _stab(d, **kw):
+    args = {"window_fraction": 0.5, "bound_m": 0.24, "growth_ratio": 1.5, "growth_slack_m": 0.05}
+    return m.hover_stability(np.asarray(d, dtype=float), **{**args, **kw})
+
+
+def test_hover_stability_bounded_and_growing():
+    n = 100
+    # a steady offset of 0.15 m: bounded, not growing, stable
+    st = _stab(np.full(n, 0.15))
+    assert st["stable"] and st["bounded"] and not st["growing"]
+    assert st["peak_m"] == pytest.approx(0.15) and st["rms_late_m"] == pytest.approx(0.15)
+    # a drift that settles in the first half is judged on the window only
+    settle = np.concatenate([np.linspace(0.0, 0.2, 50), np.full(50, 0.2)])
+    assert _stab(settle)["stable"]
+    # a peak above the bound inside the window: not bounded
+    spike = np.full(n, 0.05)
+    spike[80] = 0.25
+    st = _stab(spike)
+    assert not st["bounded"] and not st["stable"]
+    assert _stab(spike, bound_m=0.3)["stable"]
+    # the peak before the window does not count
+    early = np.full(n, 0.05)
+    early[10] = 0.5
+    assert _stab(early)["stable"]
+    # a divergence still under the bound: early half RMS 0.075, late 0.174 > 1.5 x 0.075 + 0.05
+    grow = np.concatenate([np.full(50, 0.0), np.linspace(0.02, 0.22, 50)])
+    st = _stab(grow)
+    assert st["bounded"] and st["growing"] and not st["stable"]
+    # the same growth is allowed with a larger slack
+    assert _stab(grow, growth_slack_m=0.2)["stable"]
+    # window halves: the last 50 steps split 25 / 25
+    step = np.concatenate([np.zeros(75), np.full(25, 0.1)])
+    st = _stab(step)
+    assert st["rms_early_m"] == 0.0 and st["rms_late_m"] == pytest.approx(0.1) and st["growing"]
+
+
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [({"window_fraction": 0.0}, "window_fraction"), ({"bound_m": 0.0}, "bound_m"),
+     ({"growth_ratio": 0.9}, "growth_ratio"), ({"growth_slack_m": -0.1}, "growth_slack_m")],
+)
+def test_hover_stability_rejects_bad_parameters(kw, field):
+    with pytest.raises(ValueError, match=field):
+        _stab(np.zeros(10), **kw)
+    with pytest.raises(ValueError, match="at least 2"):
+        _stab(np.zeros(1))
+
+
 def test_solve_time_stats():
     t = np.array([1.0, 2.0, 3.0, 4.0, 100.0]) * 1e-3
     s = m.solve_time_stats_ms(t)
