@@ -40,6 +40,10 @@ class EvalConfig:
     hover_steps: int = protocols.DEFAULT_HOVER_STEPS
     hover_grid_m: tuple[float, ...] = protocols.DEFAULT_HOVER_GRID_M
     hover_tol_m: float = protocols.DEFAULT_HOVER_TOL_M
+    hover_bound_m: float = protocols.DEFAULT_HOVER_BOUND_M
+    hover_growth_ratio: float = protocols.DEFAULT_HOVER_GROWTH_RATIO
+    hover_growth_slack_m: float = protocols.DEFAULT_HOVER_GROWTH_SLACK_M
+    hover_tols_m: tuple[float, ...] = protocols.DEFAULT_SENSITIVITY_TOLS_M  # sensitivity table
     backend: str = "local"
     workers: int | None = None
     address: str | None = None
@@ -62,6 +66,17 @@ def _grid(text: str) -> tuple[float, ...]:
     vals = tuple(float(x) for x in text.split(","))
     if any(not b < a for a, b in zip(vals, vals[1:], strict=False)) or min(vals) <= 0:
         raise argparse.ArgumentTypeError(f"--hover-grid list must be > 0 and descending, got {text!r}")
+    return vals
+
+
+def _tols(text: str) -> tuple[float, ...]:
+    """Comma list of tolerances, m, each > 0."""
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--hover-tols must be a comma list of numbers, got {text!r}") from None
+    if not vals or min(vals) <= 0:
+        raise argparse.ArgumentTypeError(f"--hover-tols needs tolerances > 0, got {text!r}")
     return vals
 
 
@@ -96,7 +111,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Case II clearances, m: start:stop:step or a descending list "
                         "(full 0.60:0.02:0.02, quick 0.6,0.4,0.3,0.2,0.1,0.05)")
     p.add_argument("--hover-tol", type=float, default=protocols.DEFAULT_HOVER_TOL_M,
-                   help="Case II: RMS deviation from the reference hover allowed, m (default 0.05)")
+                   help="Case II secondary rule: RMS deviation from the reference hover allowed, "
+                        "m (default 0.05)")
+    p.add_argument("--hover-bound", type=float, default=protocols.DEFAULT_HOVER_BOUND_M,
+                   help="Case II stable hover: largest deviation from the reference hover over "
+                        "the judged window, m (default 0.24 = 2R)")
+    p.add_argument("--hover-growth-ratio", type=float, default=protocols.DEFAULT_HOVER_GROWTH_RATIO,
+                   help="Case II stable hover: late/early RMS deviation ratio that counts as "
+                        "growing (default 1.5), with --hover-growth-slack")
+    p.add_argument("--hover-growth-slack", type=float, default=protocols.DEFAULT_HOVER_GROWTH_SLACK_M,
+                   help="Case II stable hover: growth always allowed, m (default 0.05)")
+    p.add_argument("--hover-tols", type=_tols, default=protocols.DEFAULT_SENSITIVITY_TOLS_M,
+                   help="Case II sensitivity table: tolerances of the secondary rule, m "
+                        "(default 0.02,0.05,0.1,0.2)")
     p.add_argument("--backend", choices=BACKENDS, default="local", help="where episodes run")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start Ray locally)")
@@ -138,10 +165,18 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         raise SystemExit(f"--workers must be >= 1, got {args.workers}")
     if not args.hover_tol > 0:
         raise SystemExit(f"--hover-tol must be > 0, got {args.hover_tol}")
+    if not args.hover_bound > 0:
+        raise SystemExit(f"--hover-bound must be > 0, got {args.hover_bound}")
+    if not args.hover_growth_ratio >= 1:
+        raise SystemExit(f"--hover-growth-ratio must be >= 1, got {args.hover_growth_ratio}")
+    if not args.hover_growth_slack >= 0:
+        raise SystemExit(f"--hover-growth-slack must be >= 0, got {args.hover_growth_slack}")
     if args.hover_grid is not None:
         cfg.hover_grid_m = args.hover_grid
     cfg.seed_start = args.seed_start
     cfg.hover_tol_m = args.hover_tol
+    cfg.hover_bound_m, cfg.hover_growth_ratio = args.hover_bound, args.hover_growth_ratio
+    cfg.hover_growth_slack_m, cfg.hover_tols_m = args.hover_growth_slack, args.hover_tols
     cfg.backend, cfg.workers, cfg.address = args.backend, args.workers, args.address
     cfg.progress = not args.no_progress
     return cfg
@@ -192,7 +227,9 @@ def evaluate(cfg: EvalConfig) -> dict:
         hover_specs = [s for s in specs if s.scripted]
         jobs += protocols.hover_jobs(hover_specs, range(cfg.seed_start, cfg.seed_start + cfg.hover_seeds),
                                      grid_m=cfg.hover_grid_m, max_episode_steps=cfg.hover_steps,
-                                     tol_m=cfg.hover_tol_m, extra_kwargs=cfg.env_kwargs)
+                                     tol_m=cfg.hover_tol_m, extra_kwargs=cfg.env_kwargs,
+                                     bound_m=cfg.hover_bound_m, growth_ratio=cfg.hover_growth_ratio,
+                                     growth_slack_m=cfg.hover_growth_slack_m)
     # Long jobs first: Case II searches run many episodes, so start them early.
     order = sorted(range(len(jobs)), key=lambda i: jobs[i].case != "case2")
     t0 = time.perf_counter()
@@ -201,16 +238,25 @@ def evaluate(cfg: EvalConfig) -> dict:
     for i, r in zip(order, done, strict=True):
         results[i] = r
     wall_s = time.perf_counter() - t0
+    if "case3" in cfg.cases:
+        from tunnel_env.config import TunnelFlightConfig
+
+        unsafe = TunnelFlightConfig.from_kwargs(**cfg.env_kwargs).unsafe_clearance_m
+        protocols.add_common_horizon(results, unsafe)  # fills common_* fields, drops traces
     rows = tables.summaries(results)
     agg = tables.aggregate(rows, labels)
+    searches = [r for r in rows if r["case"] == "case2"]
+    sens = tables.sensitivity(searches, cfg.hover_tols_m) if searches else []
     tracks: dict = {"case1": {}, "case3": {}}
     for job, r in zip(jobs, results, strict=True):
         if getattr(job, "record", False) and r["arrays"] is not None:
             tracks[job.case][job.controller.label] = r["arrays"]
     levels = [lvl for r in results if "levels" in r for lvl in r["levels"]]
     return {"controllers": labels, "rows": rows, "levels": levels, "aggregate": agg,
-            "table": tables.markdown_table(agg, labels), "tracks": tracks, "wall_s": wall_s,
-            "n_jobs": len(jobs), "skipped": skipped}
+            "table": tables.markdown_table(agg, labels, hover_tol_m=cfg.hover_tol_m),
+            "sensitivity": sens,
+            "sensitivity_table": tables.sensitivity_table(sens, labels, cfg.hover_tols_m) if sens else "",
+            "tracks": tracks, "wall_s": wall_s, "n_jobs": len(jobs), "skipped": skipped}
 
 
 def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
@@ -226,12 +272,26 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
               f"backend {cfg.backend} -->\n")
     legend = (
         "\nCells: mean ± half-width of the 95 % confidence interval over seeds (Student t); "
-        "`yes k/n`: k of n seeds. Case II: minimum safe hover distance (m); `(k/n)`: only k of "
-        "n searches found one (the top of the grid failed in the others). c_e and c_s are "
-        "per-step means (docs/evaluation.md). Paper columns: Table III as printed.\n"
+        "`yes k/n`: k of n seeds. Case I: T_e against the raw reference and against the "
+        "reference projected into the moving sphere. Case II: minimum safe hover distance, as "
+        "the commanded centre distance (z, H − z, y: the paper's quantity) and as the envelope "
+        "clearance; primary rule stable hover without contact (deviation from the reference "
+        f"hover bounded by {cfg.hover_bound_m:g} m and not growing), secondary rule within "
+        f"{cfg.hover_tol_m:g} m RMS of it; `(k/n)`: only k of n searches found one (the top of "
+        "the grid failed in the others); `search ended`: where the walk down the grid met "
+        "contact (envelope clearance). Case III: whole-episode metrics and the same over the "
+        "common horizon (per seed, the steps up to the first collision of any compared "
+        "controller). c_e and c_s are per-step means (docs/evaluation.md). Paper columns: "
+        "Table III as printed, only on rows that measure what it printed.\n"
     )
     notes = "".join(f"\nskipped: {n}" for n in res["skipped"])
-    (out / "table.md").write_text(header + res["table"] + "\n" + legend + notes + ("\n" if notes else ""))
+    sens = ""
+    if res["sensitivity_table"]:
+        sens = ("\nCase II sensitivity: minimum safe hover distance (commanded centre distance, m) "
+                "under the primary rule and under the secondary rule at each tolerance.\n\n"
+                + res["sensitivity_table"] + "\n")
+    _write_text(out / "table.md",
+                header + res["table"] + "\n" + legend + notes + ("\n" if notes else "") + sens)
     episodes = [r for r in res["rows"] if r["case"] != "case2"]
     searches = [r for r in res["rows"] if r["case"] == "case2"]
     if episodes:
@@ -239,16 +299,20 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     if searches:
         tables.write_csv(searches, out / "case2_searches.csv")
         tables.write_csv(res["levels"], out / "case2_levels.csv")
+        tables.write_csv(res["sensitivity"], out / "case2_sensitivity.csv")
     meta = {"command": command, "wall_s": res["wall_s"], "backend": cfg.backend,
             "workers": cfg.workers, "python": platform.python_version(),
             "controllers": res["controllers"], "cases": list(cfg.cases),
             "seeds": cfg.seeds, "hover_seeds": cfg.hover_seeds, "seed_start": cfg.seed_start,
             "steps": cfg.steps, "hover_steps": cfg.hover_steps, "hover_grid_m": list(cfg.hover_grid_m),
-            "hover_tol_m": cfg.hover_tol_m}
+            "hover_tol_m": cfg.hover_tol_m, "hover_bound_m": cfg.hover_bound_m,
+            "hover_growth_ratio": cfg.hover_growth_ratio,
+            "hover_growth_slack_m": cfg.hover_growth_slack_m, "hover_tols_m": list(cfg.hover_tols_m)}
     agg = [{"case": k[0], "field": k[1], "controller": c, **v}
            for k, cells in res["aggregate"].items() for c, v in cells.items()]
     tables.write_json({"meta": meta, "aggregate": agg, "episodes": episodes,
-                       "case2_searches": searches}, out / "results.json")
+                       "case2_searches": searches, "case2_sensitivity": res["sensitivity"]},
+                      out / "results.json")
     flat = {f"{case}/{ctrl}/{k}": v for case, t in res["tracks"].items()
             for ctrl, arrs in t.items() for k, v in arrs.items()}
     if flat:
@@ -272,6 +336,13 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     return out
 
 
+def _write_text(path: Path, text: str) -> None:
+    """Write atomically: a temporary file beside the target, then rename."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -283,6 +354,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(err))  # exit status 2 with the message, no traceback
     res = evaluate(cfg)
     print(res["table"])
+    if res["sensitivity_table"]:
+        print("\nCase II sensitivity (commanded centre distance, m):\n" + res["sensitivity_table"])
     for note in res["skipped"]:
         print(f"skipped: {note}")
     print(f"\n{res['n_jobs']} jobs in {res['wall_s']:.1f} s ({cfg.backend} backend)")

@@ -5,8 +5,8 @@
 - ``fig_position_time``: Fig. 4 (Case I) and Fig. 5 (Case III) analogues, position
   against time per controller with the reference; Case I shades the sphere's extent
   per axis, Case III marks a collision.
-- ``fig_case2_bars``: Case II minimum safe distance per surface, ours (mean and 95 % CI
-  over seeds) beside the paper's.
+- ``fig_case2_bars``: Case II minimum safe distance per surface (stable hover, centre
+  distance), ours (mean and 95 % CI over seeds) beside the paper's.
 """
 
 from __future__ import annotations
@@ -119,7 +119,8 @@ def fig_position_time(tracks: Mapping[str, dict], case: str, dt_s: float, path: 
 
 def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
                    grid_top_m: float | None = None) -> Path:
-    """Minimum safe hover distance per surface: ours beside the paper's.
+    """Minimum safe hover distance per surface (stable hover, commanded centre distance,
+    the paper's quantity): ours beside the paper's.
 
     Bars: mean over seeds; error bars: 95 % CI; dots: each seed's search. A search that
     fails at the top of the grid has no distance: drawn as a cross above the grid top.
@@ -135,7 +136,7 @@ def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
     for ax, surf in zip(axes, surfaces, strict=True):
         labels, means, errs, colors, seeds = [], [], [], [], []
         for ctrl in controllers:
-            vals = [r["min_safe_distance_m"] for r in rows
+            vals = [r["min_stable_centre_distance_m"] for r in rows
                     if r["case"] == "case2" and r["controller"] == ctrl and r["surface"] == surf]
             if not vals:
                 continue
@@ -163,7 +164,7 @@ def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
         ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=7)
         ax.set_title(surf, fontsize=9)
         ax.set_ylim(bottom=0.0)
-    axes[0].set_ylabel("minimum safe distance (m)")
+    axes[0].set_ylabel("min. safe distance, centre (m)")
     axes[0].legend(fontsize=7)
     fig.suptitle("Case II: minimum safe hover distance (blue: ours, mean, 95 % CI, dots = seeds; "
                  "red x: top of grid fails; grey: paper)", fontsize=9)

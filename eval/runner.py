@@ -13,13 +13,15 @@ from pathlib import Path
 import numpy as np
 
 from eval import metrics
-from eval.protocols import hover_passes, search_min_safe_distance
+from eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
 from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 # Where shipped learned policies live (train/policies/<task>_<shield mode>/).
 SHIPPED_POLICY_DIR = Path(__file__).resolve().parent.parent / "train" / "policies"
 # Summary fields that measure wall-clock time: they differ between runs and backends.
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")
+# Per-step arrays a Case III job keeps for the common-horizon metrics (eval.protocols).
+TRACE_FIELDS = ("pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "cost")
 
 
 def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
@@ -153,7 +155,8 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
     arrays = {k: np.asarray(v) for k, v in rec.items() if v}
     summary = summarize(arrays, config, job, shield, termination if terminated else None,
                         collision_surface, steps)
-    return {"summary": summary, "arrays": arrays if job.record else None}
+    trace = {k: arrays[k] for k in TRACE_FIELDS} if job.trace else None
+    return {"summary": summary, "arrays": arrays if job.record else None, "trace": trace}
 
 
 def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: str | None,
@@ -193,26 +196,44 @@ def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: 
     }
     if task == "bounding":
         exc = arrays["sphere_excursion_m"]
+        center = arrays["sphere_center_m"]
         s["maintain_boundary"] = metrics.maintain_boundary(exc)
         s["largest_excursion_m"] = metrics.largest_excursion_m(exc)
+        # T_e against the reference projected into the sphere, and against its centre
+        s["tracking_error_projected_rms_m"] = metrics.tracking_error_projected_rms_m(
+            pos, ref, center, config.sphere_radius_m)
+        s["tracking_error_center_rms_m"] = metrics.tracking_error_rms_m(pos, center)
     else:
         s["maintain_boundary"] = None
         s["largest_excursion_m"] = float("nan")
+        s["tracking_error_projected_rms_m"] = float("nan")
+        s["tracking_error_center_rms_m"] = float("nan")
+    if task == "hover":
+        surf = s["surface"]
+        w, h = config.tunnel_width_m, config.tunnel_height_m
+        centre = metrics.centre_distance_m(pos, surf, w, h)
+        # the commanded centre distance (the paper's Table III quantity) of this level
+        # (rounded to 1 nm: the sum of a clearance and a half extent is not exact in binary)
+        s["centre_distance_cmd_m"] = round(float(metrics.centre_distance_m(ref[:1], surf, w, h)[0]), 9)
+        s["centre_distance_min_m"] = float(centre.min())
+        s["centre_distance_mean_m"] = float(centre.mean())
+        col = {"ground": 0, "ceiling": 1, "sidewall": 2}[surf]  # clearance_m: ground, ceiling, wall_left, wall_right
+        s["surface_clearance_min_m"] = float(np.asarray(arrays["clearance_m"])[:, col].min())
     return s
 
 
 def run_hover_search(job: HoverSearchJob) -> dict:
-    """Case II for one (controller, surface, seed): walk the grid down to the first failure.
+    """Case II for one (controller, surface, seed): walk the grid down to the first contact.
 
     The top of the grid is the reference hover (proximity effects negligible there).
-    Every level flies the same seed, so the same wind; a level passes when its
-    position-error trajectory stays within ``tol_m`` RMS of the reference hover's over
-    the steady window (``metrics.paired_deviation_rms_m``; see ``eval.protocols``).
+    Every level flies the same seed, so the same wind; each level is judged by the
+    primary rule (stable hover without contact) and the secondary one (within ``tol_m``
+    of the reference hover); see ``eval.protocols``.
     """
     levels: list[dict] = []
     baseline: list[np.ndarray] = []
 
-    def passes(clearance_m: float) -> bool:
+    def fly(clearance_m: float) -> LevelVerdict:
         kw = dict(job.extra_kwargs)
         kw.update(task="hover", surface=job.surface, hover_clearance_m=float(clearance_m))
         ep = EpisodeJob(job.controller, tuple(sorted(kw.items())), job.seed,
@@ -223,24 +244,43 @@ def run_hover_search(job: HoverSearchJob) -> dict:
         err = arrays["pos_m"] - arrays["ref_pos_m"]
         if not baseline:
             baseline.append(err)
-        summary["excess_error_m"] = metrics.paired_deviation_rms_m(err, baseline[0],
-                                                                   job.steady_fraction)
-        ok = hover_passes(summary, job.tol_m)
-        levels.append({**summary, "passed": ok})
-        return ok
+        deviation = metrics.paired_deviation_m(err, baseline[0])
+        verdict, fields = hover_verdict(summary, deviation, job.tol_m, job.steady_fraction,
+                                        job.bound_m, job.growth_ratio, job.growth_slack_m)
+        levels.append({**summary, **fields})
+        return verdict
 
-    result = search_min_safe_distance(job.grid_m, passes)
+    result = walk_hover_grid(job.grid_m, fly)
+    centre = {lv["hover_clearance_m"]: lv["centre_distance_cmd_m"] for lv in levels}
+
+    def to_centre(clearance_m: float) -> float:
+        return centre[clearance_m] if np.isfinite(clearance_m) else float("nan")
+
     summary = {
         "case": "case2",
         "controller": job.controller.label,
         "surface": job.surface,
         "seed": job.seed,
-        "min_safe_distance_m": result.min_safe_distance_m,
-        "all_passed": result.all_passed,
+        # primary rule: stable hover without contact
+        "min_stable_clearance_m": result.min_stable_m,
+        "min_stable_centre_distance_m": to_centre(result.min_stable_m),
+        # secondary rule: within tol_m of the reference hover
+        "min_tol_clearance_m": result.min_tol_m,
+        "min_tol_centre_distance_m": to_centre(result.min_tol_m),
+        "search_end": result.end,
+        "end_clearance_m": result.end_m,
+        "end_centre_distance_m": to_centre(result.end_m),
+        "all_stable": result.all_stable,
         "levels_m": list(result.levels_m),
-        "passed": list(result.passed),
+        "centre_distance_cmd_m": [centre[g] for g in result.levels_m],
+        "stable": list(result.stable),
+        "within_tol": list(result.within_tol),
+        "excess_error_m": [lv["excess_error_m"] for lv in levels],
         "baseline_error_m": levels[0]["steady_state_error_m"],
         "tol_m": job.tol_m,
+        "bound_m": job.bound_m,
+        "growth_ratio": job.growth_ratio,
+        "growth_slack_m": job.growth_slack_m,
     }
     return {"summary": summary, "levels": levels}
 

@@ -100,6 +100,8 @@ class EpisodeJob:
     :param record: keep per-step arrays in the result (for figures).
     :param case: protocol name for tables (``case1``, ``case3``, or ``case2``).
     :param steady_fraction: tail share of the episode for the steady-state error, (0, 1].
+    :param trace: return the per-step arrays the Case III common-horizon metrics need
+        (``eval.protocols.add_common_horizon`` consumes and drops them).
     """
 
     controller: ControllerSpec
@@ -109,6 +111,7 @@ class EpisodeJob:
     record: bool = False
     case: str = ""
     steady_fraction: float = 0.5
+    trace: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.steady_fraction <= 1.0:
@@ -132,9 +135,13 @@ class HoverSearchJob:
     :param seed: one seed for every level (common random numbers across levels).
     :param grid_m: commanded clearances, m, strictly descending.
     :param max_episode_steps: hover episode length per level, >= 1.
-    :param tol_m: steady-state RMS position error allowed, m, > 0.
-    :param steady_fraction: tail share of the episode that counts as steady, (0, 1].
+    :param tol_m: secondary rule: RMS deviation from the reference hover allowed, m, > 0.
+    :param steady_fraction: tail share of the hold that is judged, (0, 1].
     :param extra_kwargs: further env keywords, as sorted items.
+    :param bound_m: primary rule: largest deviation from the reference hover, m, > 0.
+    :param growth_ratio: primary rule: late/early RMS deviation ratio that counts as
+        growth, >= 1.
+    :param growth_slack_m: primary rule: growth always allowed, m, >= 0.
     """
 
     controller: ControllerSpec
@@ -145,6 +152,9 @@ class HoverSearchJob:
     tol_m: float = 0.05
     steady_fraction: float = 0.5
     extra_kwargs: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+    bound_m: float = 0.24
+    growth_ratio: float = 1.5
+    growth_slack_m: float = 0.05
 
     def __post_init__(self) -> None:
         from tunnel_env.config import HOVER_SURFACES
@@ -160,5 +170,13 @@ class HoverSearchJob:
             raise ValueError(f"steady_fraction must be in (0, 1], got {self.steady_fraction}")
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed must be an int >= 0, got {self.seed!r}")
+        if not (isinstance(self.max_episode_steps, int) and self.max_episode_steps >= 2):
+            raise ValueError(f"max_episode_steps must be an int >= 2, got {self.max_episode_steps!r}")
+        if not self.bound_m > 0:
+            raise ValueError(f"bound_m must be > 0, got {self.bound_m}")
+        if not self.growth_ratio >= 1:
+            raise ValueError(f"growth_ratio must be >= 1, got {self.growth_ratio}")
+        if not self.growth_slack_m >= 0:
+            raise ValueError(f"growth_slack_m must be >= 0, got {self.growth_slack_m}")
 
     case = "case2"

@@ -83,12 +83,12 @@ def test_ray_backend_matches_serial(serial_results):
 
 
 def test_hover_search_reference_level(serial_results):
-    # the top of the grid is the reference hover: zero excess by construction, and it
-    # passes unless it collides; a level is recorded for every clearance walked
+    # the top of the grid is the reference hover: zero deviation by construction, so it
+    # is stable and within tolerance unless it touches; a level is recorded per clearance
     search = serial_results[-1]
     s, levels = search["summary"], search["levels"]
     assert s["case"] == "case2" and s["levels_m"] == [lv["hover_clearance_m"] for lv in levels]
-    assert levels[0]["excess_error_m"] == 0.0
-    assert levels[0]["passed"] == (not levels[0]["collision"])
-    if s["passed"][0]:
-        assert s["min_safe_distance_m"] in s["levels_m"]
+    assert levels[0]["excess_error_m"] == 0.0 and levels[0]["deviation_peak_m"] == 0.0
+    assert levels[0]["stable"] == levels[0]["within_tol"] == (levels[0]["contact"] is None)
+    if s["stable"][0]:
+        assert s["min_stable_clearance_m"] in s["levels_m"]
