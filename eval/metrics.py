@@ -252,28 +252,63 @@ def paired_deviation_m(err_m, baseline_err_m) -> np.ndarray:
     return np.linalg.norm(e[:n] - b[:n], axis=1)
 
 
-def hover_stability(deviation_m, window_fraction: float, bound_m: float, growth_ratio: float,
-                    growth_slack_m: float) -> dict:
-    """Case II "stable hover": the deviation over the hold's last part is bounded and not growing.
+# Unit normal of each surface pointing into the tunnel (world frame).
+SURFACE_INWARD_NORMAL = {"ground": (0.0, 0.0, 1.0), "ceiling": (0.0, 0.0, -1.0),
+                         "sidewall": (0.0, 1.0, 0.0), "wall_left": (0.0, 1.0, 0.0),
+                         "wall_right": (0.0, -1.0, 0.0)}
+
+
+def paired_approach_m(err_m, baseline_err_m, surface: str) -> np.ndarray:
+    """a_k = −(e_k − e⁰_k) · n: how much closer to ``surface`` than the reference hover, m.
+
+    Positive toward the surface, negative away from it; ``n`` is the surface's inward
+    normal. Over the common steps (see :func:`paired_deviation_m`).
+
+    :param surface: one of ``SURFACE_INWARD_NORMAL``.
+    """
+    if surface not in SURFACE_INWARD_NORMAL:
+        raise ValueError(f"surface must be one of {tuple(SURFACE_INWARD_NORMAL)}, got {surface!r}")
+    e = _as_2d("err_m", err_m, 3)
+    b = _as_2d("baseline_err_m", baseline_err_m, 3)
+    n = min(e.shape[0], b.shape[0])
+    return -((e[:n] - b[:n]) @ np.asarray(SURFACE_INWARD_NORMAL[surface]))
+
+
+def hover_stability(deviation_m, approach_m, window_fraction: float, bound_m: float,
+                    growth_ratio: float, growth_slack_m: float) -> dict:
+    """Case II "stable hover": the deviation stays bounded over the whole hold and the
+    approach toward the surface is not growing over its last part.
 
     The window is the last ``window_fraction`` of the steps, split into an early and a late
-    half (the late half gets the odd step). With δ the deviation:
+    half (the late half gets the odd step). With δ the deviation and a⁺ = max(a, 0) the
+    approach toward the surface:
 
-    - bounded: max δ over the window <= ``bound_m``;
-    - growing: RMS δ over the late half > ``growth_ratio`` × RMS δ over the early half
-      + ``growth_slack_m`` (the slack keeps small wind-driven wobbles from counting);
+    - bounded: max δ over every step <= ``bound_m`` (in any direction; the first
+      seconds count too: a near-contact transient that recovers is not a held hover);
+    - growing: RMS a⁺ over the late half > ``growth_ratio`` × RMS a⁺ over the early half
+      + ``growth_slack_m`` (the slack keeps wind-driven wobbles from counting). Only the
+      approach counts: the proximity effects grow as the clearance shrinks, so a drift
+      toward the surface can feed itself (the ceiling's suction), while one away from it
+      weakens them (a barrier backing off, the ground cushion); that one is left to the
+      bound;
     - stable = bounded and not growing.
 
-    :param deviation_m: (N,) deviation per step, m (e.g. :func:`paired_deviation_m`), N >= 2.
+    :param deviation_m: (N,) deviation per step, m (:func:`paired_deviation_m`), N >= 2.
+    :param approach_m: (N,) signed approach per step, m (:func:`paired_approach_m`).
     :param window_fraction: share of the steps, counted from the end, in (0, 1].
-    :param bound_m: largest deviation allowed in the window, m, > 0.
+    :param bound_m: largest deviation allowed over the hold, m, > 0.
     :param growth_ratio: late/early RMS ratio that counts as growth, >= 1.
     :param growth_slack_m: absolute growth always allowed, m, >= 0.
-    :return: ``stable``, ``bounded``, ``growing``, ``peak_m``, ``rms_early_m``, ``rms_late_m``.
+    :return: ``stable``, ``bounded``, ``growing``, ``peak_m`` (max δ), ``approach_early_m``
+        and ``approach_late_m`` (RMS a⁺ of the two halves), ``approach_mean_m`` (mean a
+        over the window, signed).
     """
     d = _as_1d("deviation_m", deviation_m)
+    a = _as_1d("approach_m", approach_m)
     if d.shape[0] < 2:
         raise ValueError(f"deviation_m needs at least 2 steps, got {d.shape[0]}")
+    if a.shape != d.shape:
+        raise ValueError(f"approach_m shape {a.shape} must match deviation_m shape {d.shape}")
     if not 0.0 < window_fraction <= 1.0:
         raise ValueError(f"window_fraction must be in (0, 1], got {window_fraction}")
     if not bound_m > 0:
@@ -283,16 +318,18 @@ def hover_stability(deviation_m, window_fraction: float, bound_m: float, growth_
     if not growth_slack_m >= 0:
         raise ValueError(f"growth_slack_m must be >= 0, got {growth_slack_m}")
     n = d.shape[0]
-    w = d[n - max(2, int(round(window_fraction * n))):]
-    early, late = w[: w.shape[0] // 2], w[w.shape[0] // 2:]
-    rms_early = float(np.sqrt(np.mean(early**2)))
-    rms_late = float(np.sqrt(np.mean(late**2)))
-    peak = float(w.max())
+    start = n - max(2, int(round(window_fraction * n)))
+    aw = a[start:]
+    half = aw.shape[0] // 2
+    pos = np.maximum(aw, 0.0)
+    early = float(np.sqrt(np.mean(pos[:half] ** 2)))
+    late = float(np.sqrt(np.mean(pos[half:] ** 2)))
+    peak = float(d.max())
     bounded = peak <= bound_m
-    growing = rms_late > growth_ratio * rms_early + growth_slack_m
+    growing = late > growth_ratio * early + growth_slack_m
     return {"stable": bool(bounded and not growing), "bounded": bool(bounded),
-            "growing": bool(growing), "peak_m": peak, "rms_early_m": rms_early,
-            "rms_late_m": rms_late}
+            "growing": bool(growing), "peak_m": peak, "approach_early_m": early,
+            "approach_late_m": late, "approach_mean_m": float(aw.mean())}
 
 
 # ---- computation and shield --------------------------------------------------------------

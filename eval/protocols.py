@@ -11,10 +11,11 @@
   The deviation δ_k = ||e_k − e⁰_k|| keeps what the surface does to the hover.
 
   *Primary rule, the paper's "stable hover without collision"*: no contact (no
-  collision, no other termination) and, over the hold's last ``steady_fraction`` of
-  the steps, δ is bounded (max δ <= ``bound_m``) and not growing (RMS δ over the late
-  half of that window <= ``growth_ratio`` × RMS over the early half + ``growth_slack_m``;
-  ``metrics.hover_stability``). *Secondary rule, the tolerance*: stable and the RMS of δ
+  collision, no other termination), δ bounded over the whole hold (max δ <=
+  ``bound_m``) and, over the hold's last ``steady_fraction`` of the steps, the
+  approach toward the surface a_k = −(e_k − e⁰_k)·n not growing (RMS of max(a, 0) over
+  the late half of that window <= ``growth_ratio`` × the early half's +
+  ``growth_slack_m``; ``metrics.hover_stability``). *Secondary rule, the tolerance*: stable and the RMS of δ
   over the window at most ``tol_m``.
 
   The walk goes down the grid until the first contact (or the grid's end), past levels
@@ -55,9 +56,9 @@ DEFAULT_STEADY_FRACTION = 0.5
 CONTACT_ENDS = ("collision", "loss_of_control", "left_tunnel")  # what ends a walk early
 GRID_END = "grid_end"
 # Primary rule (assumptions, see docs/evaluation.md): deviation bounded by the unsafe
-# distance 2R = 0.24 m, and not growing by more than 1.5x + 5 cm from the early to the
-# late half of the window (the slack is the tolerance: wind-driven wobbles of a few cm
-# between two 2.5 s windows are not divergence).
+# distance 2R = 0.24 m, and the approach toward the surface not growing by more than
+# 1.5x + 5 cm from the early to the late half of the window (the slack is the tolerance:
+# wind-driven wobbles of a few cm between two 2.5 s windows are not divergence).
 DEFAULT_HOVER_BOUND_M = 0.24
 DEFAULT_HOVER_GROWTH_RATIO = 1.5
 DEFAULT_HOVER_GROWTH_SLACK_M = 0.05
@@ -159,19 +160,21 @@ def walk_hover_grid(grid_m: Iterable[float], fly: Callable[[float], LevelVerdict
     )
 
 
-def hover_verdict(summary: dict, deviation_m: np.ndarray, tol_m: float, window_fraction: float,
-                  bound_m: float = DEFAULT_HOVER_BOUND_M,
+def hover_verdict(summary: dict, deviation_m: np.ndarray, approach_m: np.ndarray, tol_m: float,
+                  window_fraction: float, bound_m: float = DEFAULT_HOVER_BOUND_M,
                   growth_ratio: float = DEFAULT_HOVER_GROWTH_RATIO,
                   growth_slack_m: float = DEFAULT_HOVER_GROWTH_SLACK_M) -> tuple[LevelVerdict, dict]:
     """Both Case II rules on one hover episode (see module docstring).
 
     :param summary: needs ``collision`` and ``termination``.
     :param deviation_m: (N,) δ_k against the reference hover, m (``metrics.paired_deviation_m``).
+    :param approach_m: (N,) signed approach toward the surface against the reference
+        hover, m (``metrics.paired_approach_m``).
     :param tol_m: secondary rule: largest RMS deviation over the window, m, > 0.
     :param window_fraction: the hold's last share judged, in (0, 1].
-    :return: the verdict and the fields to record (``stable``, ``bounded``, ``growing``,
-        ``deviation_peak_m``, ``deviation_rms_early_m``, ``deviation_rms_late_m``,
-        ``excess_error_m`` = RMS δ over the window, ``within_tol``, ``contact``).
+    :return: the verdict and the fields to record (``contact``, ``stable``, ``bounded``,
+        ``growing``, ``deviation_peak_m``, ``approach_early_m``, ``approach_late_m``,
+        ``approach_mean_m``, ``excess_error_m`` = RMS δ over the window, ``within_tol``).
     """
     if not tol_m > 0:
         raise ValueError(f"tol_m must be > 0, got {tol_m}")
@@ -183,16 +186,18 @@ def hover_verdict(summary: dict, deviation_m: np.ndarray, tol_m: float, window_f
     window = d[n - max(1, int(round(window_fraction * n))):]
     excess = float(np.sqrt(np.mean(window**2)))
     if n >= 2:
-        st = metrics.hover_stability(d, window_fraction, bound_m, growth_ratio, growth_slack_m)
-    else:
+        st = metrics.hover_stability(d, approach_m, window_fraction, bound_m, growth_ratio,
+                                     growth_slack_m)
+    else:  # a one-step episode: it touched at once
         st = {"stable": False, "bounded": False, "growing": False, "peak_m": float(d.max()),
-              "rms_early_m": float("nan"), "rms_late_m": float("nan")}
+              "approach_early_m": float("nan"), "approach_late_m": float("nan"),
+              "approach_mean_m": float("nan")}
     stable = contact is None and st["stable"]
     within = stable and bool(np.isfinite(excess)) and excess <= tol_m
     fields = {"contact": contact, "stable": stable, "bounded": st["bounded"], "growing": st["growing"],
-              "deviation_peak_m": st["peak_m"], "deviation_rms_early_m": st["rms_early_m"],
-              "deviation_rms_late_m": st["rms_late_m"], "excess_error_m": excess,
-              "within_tol": within}
+              "deviation_peak_m": st["peak_m"], "approach_early_m": st["approach_early_m"],
+              "approach_late_m": st["approach_late_m"], "approach_mean_m": st["approach_mean_m"],
+              "excess_error_m": excess, "within_tol": within}
     return LevelVerdict(contact, stable, within), fields
 
 

@@ -245,7 +245,8 @@ def run_hover_search(job: HoverSearchJob) -> dict:
         if not baseline:
             baseline.append(err)
         deviation = metrics.paired_deviation_m(err, baseline[0])
-        verdict, fields = hover_verdict(summary, deviation, job.tol_m, job.steady_fraction,
+        approach = metrics.paired_approach_m(err, baseline[0], job.surface)
+        verdict, fields = hover_verdict(summary, deviation, approach, job.tol_m, job.steady_fraction,
                                         job.bound_m, job.growth_ratio, job.growth_slack_m)
         levels.append({**summary, **fields})
         return verdict

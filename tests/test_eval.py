@@ -80,26 +80,29 @@ def test_walk_rejects_bad_grid(grid):
 def test_hover_verdict_rules():
     ok = {"collision": False, "termination": None}
     calm = np.full(100, 0.03)
-    v, f = protocols.hover_verdict(ok, calm, 0.05, 0.5)
+    v, f = protocols.hover_verdict(ok, calm, calm, 0.05, 0.5)
     assert v == protocols.LevelVerdict(None, True, True)
     assert f["excess_error_m"] == pytest.approx(0.03) and f["deviation_peak_m"] == pytest.approx(0.03)
     # a steady 0.1 m offset: the paper's stable hover, but outside the 5 cm tolerance
-    v, f = protocols.hover_verdict(ok, np.full(100, 0.1), 0.05, 0.5)
+    v, f = protocols.hover_verdict(ok, np.full(100, 0.1), np.full(100, 0.1), 0.05, 0.5)
     assert v.stable and not v.within_tol
     # contact: neither rule, whatever the deviation
     for summary, how in (({"collision": True, "termination": "collision"}, "collision"),
                          ({"collision": True, "termination": None}, "collision"),
                          ({"collision": False, "termination": "loss_of_control"}, "loss_of_control")):
-        v, f = protocols.hover_verdict(summary, calm, 0.05, 0.5)
+        v, f = protocols.hover_verdict(summary, calm, calm, 0.05, 0.5)
         assert v == protocols.LevelVerdict(how, False, False) and f["contact"] == how
     # unbounded (peak over 0.24 m) and growing deviations are not stable
-    v, _ = protocols.hover_verdict(ok, np.full(100, 0.3), 0.5, 0.5)
+    v, _ = protocols.hover_verdict(ok, np.full(100, 0.3), np.full(100, 0.3), 0.5, 0.5)
     assert not v.stable and not v.within_tol
     grow = np.concatenate([np.zeros(50), np.linspace(0.02, 0.22, 50)])
-    v, f = protocols.hover_verdict(ok, grow, 0.5, 0.5)
+    v, f = protocols.hover_verdict(ok, grow, grow, 0.5, 0.5)
     assert f["growing"] and not v.stable
+    v, f = protocols.hover_verdict(ok, grow, -grow, 0.5, 0.5)  # drifting away: not divergence
+    assert not f["growing"] and v.stable
     # a one-step episode (contact at once) is judged without failing
-    v, _ = protocols.hover_verdict({"collision": True, "termination": "collision"}, np.zeros(1), 0.05, 0.5)
+    v, _ = protocols.hover_verdict({"collision": True, "termination": "collision"}, np.zeros(1),
+                                   np.zeros(1), 0.05, 0.5)
     assert v.contact == "collision"
 
 

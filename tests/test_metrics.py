@@ -126,9 +126,23 @@ def test_paired_deviation_per_step():
     np.testing.assert_allclose(m.paired_deviation_m(e, b), [0.3, 0.5])  # over the common 2 steps
 
 
-def _stab(d, **kw):
+def test_paired_approach_sign_per_surface():
+    base = np.zeros((2, 3))
+    up = np.array([[0.0, 0.0, 0.1], [0.0, 0.2, 0.0]])  # step 0: 0.1 m up; step 1: 0.2 m toward +y
+    np.testing.assert_allclose(m.paired_approach_m(up, base, "ceiling"), [0.1, 0.0])
+    np.testing.assert_allclose(m.paired_approach_m(up, base, "ground"), [-0.1, 0.0])
+    np.testing.assert_allclose(m.paired_approach_m(up, base, "sidewall"), [0.0, -0.2])  # away from y = 0
+    np.testing.assert_allclose(m.paired_approach_m(up, base, "wall_right"), [0.0, 0.2])
+    with pytest.raises(ValueError, match="surface"):
+        m.paired_approach_m(up, base, "floor")
+
+
+def _stab(d, approach=None, **kw):
+    """Stability of a deviation trace; the approach defaults to the deviation (all toward the surface)."""
     args = {"window_fraction": 0.5, "bound_m": 0.24, "growth_ratio": 1.5, "growth_slack_m": 0.05}
-    return m.hover_stability(np.asarray(d, dtype=float), **{**args, **kw})
+    d = np.asarray(d, dtype=float)
+    a = d if approach is None else np.asarray(approach, dtype=float)
+    return m.hover_stability(d, a, **{**args, **kw})
 
 
 def test_hover_stability_bounded_and_growing():
@@ -136,8 +150,9 @@ def test_hover_stability_bounded_and_growing():
     # a steady offset of 0.15 m: bounded, not growing, stable
     st = _stab(np.full(n, 0.15))
     assert st["stable"] and st["bounded"] and not st["growing"]
-    assert st["peak_m"] == pytest.approx(0.15) and st["rms_late_m"] == pytest.approx(0.15)
-    # a drift that settles in the first half is judged on the window only
+    assert st["peak_m"] == pytest.approx(0.15) and st["approach_late_m"] == pytest.approx(0.15)
+    assert st["approach_mean_m"] == pytest.approx(0.15)
+    # a drift that settles in the first half: growth is judged on the window only
     settle = np.concatenate([np.linspace(0.0, 0.2, 50), np.full(50, 0.2)])
     assert _stab(settle)["stable"]
     # a peak above the bound inside the window: not bounded
@@ -146,20 +161,25 @@ def test_hover_stability_bounded_and_growing():
     st = _stab(spike)
     assert not st["bounded"] and not st["stable"]
     assert _stab(spike, bound_m=0.3)["stable"]
-    # the peak before the window does not count
+    # the bound holds over the whole hold: a near-contact transient that recovers fails it
     early = np.full(n, 0.05)
     early[10] = 0.5
-    assert _stab(early)["stable"]
+    assert not _stab(early)["bounded"]
     # a divergence still under the bound: early half RMS 0.075, late 0.174 > 1.5 x 0.075 + 0.05
     grow = np.concatenate([np.full(50, 0.0), np.linspace(0.02, 0.22, 50)])
     st = _stab(grow)
     assert st["bounded"] and st["growing"] and not st["stable"]
     # the same growth is allowed with a larger slack
     assert _stab(grow, growth_slack_m=0.2)["stable"]
+    # the same growth AWAY from the surface (a barrier backing off) is not divergence
+    st = _stab(grow, approach=-grow)
+    assert not st["growing"] and st["stable"] and st["approach_mean_m"] < 0
+    # ...but the bound applies in every direction
+    assert not _stab(np.full(n, 0.3), approach=np.full(n, -0.3))["bounded"]
     # window halves: the last 50 steps split 25 / 25
     step = np.concatenate([np.zeros(75), np.full(25, 0.1)])
     st = _stab(step)
-    assert st["rms_early_m"] == 0.0 and st["rms_late_m"] == pytest.approx(0.1) and st["growing"]
+    assert st["approach_early_m"] == 0.0 and st["approach_late_m"] == pytest.approx(0.1) and st["growing"]
 
 
 @pytest.mark.parametrize(
@@ -172,6 +192,8 @@ def test_hover_stability_rejects_bad_parameters(kw, field):
         _stab(np.zeros(10), **kw)
     with pytest.raises(ValueError, match="at least 2"):
         _stab(np.zeros(1))
+    with pytest.raises(ValueError, match="approach_m"):
+        _stab(np.zeros(10), approach=np.zeros(9))
 
 
 def test_solve_time_stats():
