@@ -230,7 +230,9 @@ def test_hover_job_defaults_are_the_protocol_defaults():
     ("argv", "needle"),
     [(["--controllers", "mpc_cbf:osqp"], "solver"),
      (["--cases", "case2", "--hover-grid", "1.5,0.5"], "hover_clearance_m"),
-     (["--controllers", "run=/nonexistent/run", "--cases", "case1"], "no run config")],
+     (["--controllers", "run=/nonexistent/run", "--cases", "case1"], "no run config"),
+     (["--cases", "case2", "--hover-tols", "0,0.05"], "--hover-tols"),
+     (["--cases", "case2", "--hover-tols", "a"], "--hover-tols")],
 )
 def test_cli_rejects_bad_input_before_running(argv, needle, capsys):
     from eval.__main__ import main
@@ -239,6 +241,37 @@ def test_cli_rejects_bad_input_before_running(argv, needle, capsys):
         main(argv + ["--no-progress"])
     assert exc.value.code == 2
     assert needle in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [(["--hover-bound", "0"], "--hover-bound"), (["--hover-growth-ratio", "0.5"], "--hover-growth-ratio"),
+     (["--hover-growth-slack", "-0.1"], "--hover-growth-slack")],
+)
+def test_cli_rejects_bad_hover_rule(argv, needle):
+    from eval.__main__ import build_parser, config_from_args
+
+    with pytest.raises(SystemExit, match=needle):
+        config_from_args(build_parser().parse_args(["--cases", "case2", *argv]))
+
+
+def test_cli_passes_the_hover_rule_to_the_jobs(monkeypatch):
+    import eval.__main__ as cli
+
+    cfg = cli.config_from_args(cli.build_parser().parse_args(
+        ["--quick", "--cases", "case2", "--hover-bound", "0.3", "--hover-growth-ratio", "2",
+         "--hover-growth-slack", "0.01", "--hover-tols", "0.03,0.3"]))
+    assert cfg.hover_tols_m == (0.03, 0.3)
+    seen = []
+
+    def fake_run_jobs(jobs, *args):
+        seen.extend(jobs)
+        raise RuntimeError("stop before flying")
+
+    monkeypatch.setattr(cli, "run_jobs", fake_run_jobs)
+    with pytest.raises(RuntimeError, match="stop before flying"):
+        cli.evaluate(cfg)
+    assert seen and all((j.bound_m, j.growth_ratio, j.growth_slack_m) == (0.3, 2.0, 0.01) for j in seen)
 
 
 # ---- tables ---------------------------------------------------------------------------------
