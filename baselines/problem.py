@@ -100,8 +100,12 @@ class MPCProblem:
         # MPC-HC keeps d_s = min_clearance_m (its hard constraint is the paper's ||d|| >= d_s)
         self.surface_ds = bp.surface_safe_distance(config) if cbf else np.full(4, config.min_clearance_m)
         self.disturbance = bp.disturbance(config) if bp.robust else 0.0
-        # MPC-CBF evaluates h at the lag-shifted state (p + lag v, v + lag a): see barriers
-        self.lag = bp.lags() if cbf else np.zeros(3)
+        # MPC-CBF evaluates the surface barriers at the lag-shifted state (p + lag v, v + lag a):
+        # see barriers(). Not the sphere's: the shift is exact for a double integrator only when
+        # every axis has the same lag (here 0.2 s horizontally, 0.02 s vertically), and on the
+        # sphere it measured worse (Case I, 100 seeds: 1 left the sphere by 0.43 m and hit a
+        # wall with the shift, docs/controllers.md §5)
+        self.lag = bp.lags() if cbf and self.kind == "surface" else np.zeros(3)
         self.a0 = np.zeros(3)
         # per row: the lag and disturbance bound along the barrier's normal (sphere: any direction)
         if self.kind == "surface":
@@ -220,7 +224,7 @@ class MPCProblem:
     def barriers(self, P: np.ndarray, V: np.ndarray):
         """(h (K, m), dh_dp (K, m, 3), dh_dv (K, m, 3)) along predicted steps 0..K-1 (K = len(P)).
 
-        With a lag (MPC-CBF, robust presets) h is evaluated at the lag-shifted state
+        With a lag (MPC-CBF's surface rows, robust presets) h is evaluated at the lag-shifted state
         p + lag v, v + lag a of each predicted step: for a first-order lag it is exactly
         the double integrator in the command that P, V follow, from the shifted start
         (lag v_0, v_0 + lag a_0). Its gradients in (P, V) are unchanged.

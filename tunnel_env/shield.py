@@ -347,7 +347,13 @@ class ShieldCore:
             raise TypeError(f"params must be a BarrierParams, got {type(params).__name__}")
         if not (isinstance(penalty, (int, float)) and math.isfinite(penalty) and penalty >= 0):
             raise ValueError(f"penalty must be a finite number >= 0, got {penalty!r}")
-        params.accel_max(config)  # raises now if the limits cannot beat the disturbance
+        if params.accel_max_mps2 is None:
+            # one braking authority for every barrier (the sphere's: what the inner loop
+            # delivers in every direction less the disturbance bound). The per-surface
+            # budgets of MPC-CBF (docs/controllers.md §4) made the shield's predicted
+            # surface rows infeasible at the walls (measured: 5 of 16 Case III push
+            # episodes ended in a wall); its rows are not covered by that argument.
+            params = params.with_(accel_max_mps2=params.accel_max(config))  # raises if none is left
         self.env_config = config
         # The barriers read d_s from config.min_clearance_m: the shield keeps its margin
         # on top of the task's (the envelope moves with attitude faster than the rows see).
