@@ -35,9 +35,10 @@ def run_episode(job: tuple) -> dict:
     obs, info = env.reset(seed=seed)
     policy.reset()
     min_clear, excursion, n = np.inf, -np.inf, 0
-    for n in range(1, steps + 1):
+    while n < steps:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
+        n += 1
         min_clear = min(min_clear, float(info["min_clearance_m"]))
         excursion = max(excursion, float(info["sphere_excursion_m"]))
         if terminated or truncated:
