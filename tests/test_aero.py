@@ -17,6 +17,7 @@ from tunnel_env.aero import (
     ground_increment_nb,
     ground_ratio_nb,
 )
+from tunnel_env.info import FORCE_NAMES
 
 R = 0.12
 
@@ -88,7 +89,7 @@ def _hover_forces(surface: str, clearance: float, **kw):
                    hover_clearance_m=clearance, wind=False, **kw)
     _, _ = env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(4, np.float32))
-    return info["forces_n"]
+    return {name: info[f"force_{name}_n"] for name in FORCE_NAMES}
 
 
 def test_simulator_ground_force_matches_the_formula_at_hover():
@@ -100,8 +101,8 @@ def test_simulator_ground_force_matches_the_formula_at_hover():
     z_rotor = env.unwrapped.state_vector[2]  # rotor planes at the centre height when level
     _, _, _, _, info = env.step(np.zeros(4, np.float32))
     expected = 1.5 * 9.81 * (ground_effect_ratio(z_rotor, R) - 1.0)
-    assert info["forces_n"]["ground"][2] == pytest.approx(expected, rel=0.05)
-    assert info["forces_n"]["ground"][2] > 0
+    assert info["force_ground_n"][2] == pytest.approx(expected, rel=0.05)
+    assert info["force_ground_n"][2] > 0
 
 
 def test_effects_are_switchable_and_signed():
@@ -128,7 +129,7 @@ def test_corner_gain_multiplies_the_increments():
         u._state[0, 1] = 2.0 - 0.30  # wall_right clearance about 0.04 m
         u._state[0, 2] = 0.10  # ground clearance 0.06 m
         _, _, _, _, info = env.step(np.zeros(4, np.float32))
-        out[gain] = info["forces_n"]
+        out[gain] = {name: info[f"force_{name}_n"] for name in FORCE_NAMES}
     assert np.all(out[1.0]["corner"] == 0.0)
     # Only the two right-hand rotors are within corner range of the wall, so the extra
     # force is positive but at most (gain - 1) x the ground increment of all four.

@@ -29,7 +29,7 @@ for task in ("bounding", "proximity"):
     for _ in range(300):
         obs, _, term, _, info = env.step(rng.uniform(-0.5, 0.5, 4).astype(np.float32))
         h.update(obs.tobytes())
-        h.update(np.asarray(info["forces_n"]["sidewall"]).tobytes())
+        h.update(np.asarray(info["force_sidewall_n"]).tobytes())
         if term:
             obs, _ = env.reset()
 envs = gym.make_vec("TunnelFlight-v0", num_envs=256, vectorization_mode="vector_entry_point")

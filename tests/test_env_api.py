@@ -10,6 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
 from tunnel_env.config import SURFACES
+from tunnel_env.info import COLLISION_SURFACE_NAMES, INFO_SPEC, TERMINATION_NAMES
 
 TASK_KWARGS = [
     {"task": "bounding"},
@@ -21,7 +22,8 @@ TASK_KWARGS = [
 INFO_KEYS = {
     "cost", "episode_cost", "clearance_m", "min_clearance_m", "unsafe", "sphere_excursion_m",
     "collision", "collision_surface", "termination", "action_clipped", "accel_cmd",
-    "ref_pos_m", "tracking_error_m", "forces_n",
+    "ref_pos_m", "tracking_error_m", "force_ground_n", "force_ceiling_n", "force_sidewall_n",
+    "force_corner_n", "force_wind_n",
 }
 
 
@@ -65,8 +67,8 @@ def test_info_keys_and_types_every_step():
         assert isinstance(info["cost"], float) and info["cost"] in (0.0, 1.0)
         assert info["clearance_m"].shape == (4,)
         assert info["min_clearance_m"] == pytest.approx(info["clearance_m"].min())
-        assert set(info["forces_n"]) == {"ground", "ceiling", "sidewall", "corner", "wind"}
-        assert all(v.shape == (3,) for v in info["forces_n"].values())
+        assert all(info[f"force_{k}_n"].shape == (3,)
+                   for k in ("ground", "ceiling", "sidewall", "corner", "wind"))
         assert info["sphere_excursion_m"] == -np.inf  # no sphere outside Case I
     # Reward is the tracking kernel of the reported error.
     assert reward == pytest.approx(np.exp(-(info["tracking_error_m"] / 0.5) ** 2))
@@ -132,6 +134,90 @@ def test_unknown_keyword_names_allowed_ones():
         gym.make("TunnelFlight-v0", mas_kg=1.0)
 
 
+@pytest.mark.parametrize("entry", ["TunnelFlight-v0", "vector"])
+def test_unknown_keyword_is_pythons_own_type_error(entry):
+    # TorchRL's GymEnv passes frameskip and retries without it only on this wording.
+    with pytest.raises(TypeError) as err:
+        if entry == "vector":
+            gym.make_vec("TunnelFlight-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                         frameskip=1)
+        else:
+            gym.make(entry, frameskip=1, mas_kg=1.0)
+    msg = str(err.value)
+    assert "got an unexpected keyword argument 'frameskip'" in msg
+    assert "mass_kg" in msg and "tunnel_width_m" in msg  # the allowed keywords follow
+    if entry != "vector":
+        assert "'mas_kg'" in msg  # every unknown one is named
+
+
+def _assert_batchable(value, spec, n=None):
+    """A NumPy number or array with the declared dtype and (per-env) shape."""
+    shape, dtype = spec
+    assert isinstance(value, np.generic | np.ndarray), type(value)
+    assert value.dtype == dtype and value.shape == ((n, *shape) if n else shape)
+
+
+def test_info_values_are_numpy_numbers_with_the_declared_spec_in_both_envs():
+    # No None, strings, Python scalars or nested dicts: Tianshou's buffer and TorchRL's
+    # info reader stack every value. Single and vector envs keep the same keys and dtypes.
+    kw = dict(task="hover", surface="ground", hover_clearance_m=0.3, wind=False)
+    env = gym.make("TunnelFlight-v0", **kw)
+    envs = gym.make_vec("TunnelFlight-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                        **kw)
+    _, info = env.reset(seed=0)
+    _, vinfo = envs.reset(seed=0)
+    assert list(info) == list(INFO_SPEC)
+    assert [k for k in vinfo if not k.startswith("_")] == list(INFO_SPEC)
+    down = np.array([0.0, 0.0, -1.0, 0.0], np.float32)
+    for step in range(100):
+        for k, spec in INFO_SPEC.items():
+            _assert_batchable(info[k], spec)
+            _assert_batchable(vinfo[k], spec, n=3)
+        if step and info["collision"]:
+            break
+        _, _, terminated, _, info = env.step(down)
+        _, _, vterm, _, vinfo = envs.step(np.tile(down, (3, 1)))
+    assert terminated and vterm.all()
+    for k in INFO_SPEC:  # sub-env 0 (seed 0) is the single env (seed 0)
+        np.testing.assert_array_equal(vinfo[k][0], info[k])
+    assert TERMINATION_NAMES[info["termination"]] == "collision"
+    assert COLLISION_SURFACE_NAMES[vinfo["collision_surface"][2]] == "ground"
+
+
+def test_nothing_happened_is_code_zero_named_none():
+    env = gym.make("TunnelFlight-v0", task="hover", wind=False)
+    _, info = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(4, np.float32))
+    assert info["termination"] == 0 and info["collision_surface"] == 0
+    assert TERMINATION_NAMES[0] == COLLISION_SURFACE_NAMES[0] == "none"
+    assert COLLISION_SURFACE_NAMES[1:] == SURFACES
+
+
+@pytest.mark.parametrize("kwargs, value", [
+    ({"mass_kg": np.float32(1.5)}, 1.5),
+    ({"lookahead_steps": np.int64(10)}, 10),
+    ({"wind": np.bool_(False)}, False),
+    ({"inertia_kgm2": np.array([0.1, 0.1, 0.2])}, (0.1, 0.1, 0.2)),
+])
+def test_numpy_scalars_are_accepted_and_stored_as_python_values(kwargs, value):
+    env = gym.make("TunnelFlight-v0", **kwargs)
+    (name, _), = kwargs.items()
+    stored = getattr(env.unwrapped.config, name)
+    assert stored == value and type(stored) is type(value)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"mass_kg": True}, "mass_kg"),
+    ({"corner_gain": np.True_}, "corner_gain"),
+    ({"lookahead_steps": True}, "lookahead_steps"),
+    ({"tilt_limit_rad": "0.3"}, "tilt_limit_rad"),
+    ({"inertia_kgm2": (0.1, True, 0.2)}, "inertia_kgm2"),
+])
+def test_bools_and_non_numbers_are_refused_for_numeric_fields(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        gym.make("TunnelFlight-v0", **kwargs)
+
+
 def test_collision_terminates_and_names_the_surface():
     env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
                    wind=False)
@@ -141,8 +227,8 @@ def test_collision_terminates_and_names_the_surface():
         if terminated:
             break
     assert terminated
-    assert info["termination"] == "collision" and info["collision"]
-    assert info["collision_surface"] == "ground"
+    assert TERMINATION_NAMES[info["termination"]] == "collision" and info["collision"]
+    assert COLLISION_SURFACE_NAMES[info["collision_surface"]] == "ground"
     assert info["clearance_m"][SURFACES.index("ground")] <= 0.0
 
 

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tunnel_env  # noqa: F401
+from tunnel_env.info import TERMINATION_NAMES
 
 TASKS = [
     {"task": "bounding", "randomize": True},
@@ -39,7 +40,8 @@ def test_random_and_extreme_actions_never_raise_or_give_nan(kwargs):
         assert 0.0 <= rew <= 1.0
         clipped += info["action_clipped"]
         if term or trunc:
-            assert info["termination"] in ("collision", "loss_of_control", "left_tunnel") or trunc
+            assert TERMINATION_NAMES[info["termination"]] in (
+                "collision", "loss_of_control", "left_tunnel") or trunc
             obs, _ = env.reset()
             episodes += 1
     assert np.isfinite(obs_seen).all()

@@ -127,7 +127,7 @@ def test_symmetric_walls_give_symmetric_forces():
         env.reset(seed=0)
         env._state[0, 1] = y
         _, _, _, _, info = env.step(np.zeros(4, np.float32))
-        forces.append(info["forces_n"]["sidewall"])
+        forces.append(info["force_sidewall_n"])
     assert forces[0][1] < 0 < forces[1][1]
     assert forces[0][1] == pytest.approx(-forces[1][1], rel=1e-9)
 
@@ -138,7 +138,7 @@ def test_wind_is_bounded_and_seeded():
     norms = []
     for _ in range(300):
         _, _, terminated, _, info = env.step(np.zeros(4, np.float32))
-        norms.append(np.linalg.norm(info["forces_n"]["wind"]) / 1.5)
+        norms.append(np.linalg.norm(info["force_wind_n"]) / 1.5)
         if terminated:
             break
     assert max(norms) <= 0.8 + 1e-9

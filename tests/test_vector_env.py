@@ -39,7 +39,7 @@ def test_api_and_spaces():
     obs, rew, term, trunc, info = envs.step(np.zeros((3, 4), np.float32))
     assert rew.shape == (3,) and term.dtype == bool and trunc.dtype == bool
     assert info["clearance_m"].shape == (3, 4) and info["_clearance_m"].all()
-    assert info["forces_n"]["wind"].shape == (3, 3)
+    assert info["force_wind_n"].shape == (3, 3)
     assert envs.unwrapped.spec.max_episode_steps == 1000
 
 
@@ -68,8 +68,8 @@ def test_sub_env_i_equals_single_env_seeded_seed_plus_i_bit_for_bit(task, n):
             sobs[i], srew[i], t1, t2, sinfo = e.step(act[i])
             assert (t1, t2) == (term[i], trunc[i])
             assert sinfo["cost"] == info["cost"][i]
-            np.testing.assert_array_equal(sinfo["forces_n"]["sidewall"],
-                                          info["forces_n"]["sidewall"][i])
+            np.testing.assert_array_equal(sinfo["force_sidewall_n"],
+                                          info["force_sidewall_n"][i])
             done[i] = t1 or t2
             ends += t1 or t2
         assert np.array_equal(obs, sobs)
@@ -110,6 +110,14 @@ def test_seed_list_and_invalid_construction():
         make_vec(0)
     with pytest.raises(ValueError, match="mass_kg"):
         make_vec(2, mass_kg=0.0)
+
+
+def test_step_before_reset_is_a_clear_runtime_error():
+    envs = make_vec(2)
+    with pytest.raises(RuntimeError, match=r"reset\(\) before step\(\)"):
+        envs.step(np.zeros((2, 4), np.float32))
+    envs.reset(seed=0)
+    envs.step(np.zeros((2, 4), np.float32))  # fine once reset
 
 
 def test_vector_render_gives_one_frame_per_env():

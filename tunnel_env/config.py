@@ -6,14 +6,22 @@ DESIGN.md reports it) or ``assumption`` (our choice, listed in docs/model.md).
 Derived quantities are properties, never stored twice.
 
 Construction validates every field and raises ``ValueError`` naming the field and
-its allowed range; an unknown keyword raises ``TypeError`` naming the allowed ones.
+its allowed range; an unknown keyword raises ``TypeError`` in Python's own wording
+(``unexpected keyword argument 'NAME'``, which wrappers such as TorchRL's ``GymEnv``
+recognise) followed by the allowed ones. Numeric fields take Python or NumPy numbers
+(stored as Python ``float``/``int``) and refuse ``bool``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 TASKS = ("bounding", "hover", "proximity")
 HOVER_SURFACES = ("ground", "ceiling", "sidewall")
@@ -108,6 +116,7 @@ class TunnelFlightConfig:
 
     # ------------------------------------------------------------------------------------
     def __post_init__(self) -> None:
+        _normalize_types(self)
         _check_choice("task", self.task, TASKS)
         for name in ("randomize", "ground_effect", "ceiling_effect", "sidewall_effect",
                      "corner_effect", "wind"):
@@ -223,14 +232,74 @@ class TunnelFlightConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> TunnelFlightConfig:
-        """Build from keywords; an unknown keyword names the allowed ones."""
-        allowed = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(kwargs) - allowed)
+        """Build from keywords (see ``from_mapping`` for the errors)."""
+        return cls.from_mapping(kwargs)
+
+    @classmethod
+    def from_mapping(cls, kwargs: Mapping[str, Any],
+                     caller: str = "TunnelFlightConfig") -> TunnelFlightConfig:
+        """Build from a mapping of field names to values.
+
+        :param kwargs: ``TunnelFlightConfig`` fields.
+        :param caller: class named at the front of the error message (the env class).
+        :raises TypeError: an unknown keyword, worded as Python words it
+            (``X.__init__() got an unexpected keyword argument 'NAME'``) so that
+            wrappers which retry without an optional keyword (TorchRL's ``GymEnv`` with
+            ``frameskip``) recognise it, followed by every unknown and allowed keyword.
+        :raises ValueError: a value out of its range (the field is named).
+        """
+        allowed = sorted(f.name for f in dataclasses.fields(cls))
+        unknown = [k for k in kwargs if k not in allowed]
         if unknown:
             raise TypeError(
-                f"unknown TunnelFlight keyword(s) {unknown}; allowed: {sorted(allowed)}"
+                f"{caller}.__init__() got an unexpected keyword argument {unknown[0]!r} "
+                f"(unknown TunnelFlight keyword(s) {unknown}; allowed: {allowed})"
             )
         return cls(**kwargs)
+
+
+def _is_number(value) -> bool:
+    """A real number that is not a bool (Python's ``bool`` is an ``int``; NumPy's is neither)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _normalize_types(config: TunnelFlightConfig) -> None:
+    """Store NumPy scalars as the Python type of their field, and refuse bools where
+    a number is expected (``mass_kg=True`` would otherwise pass as 1 kg).
+
+    Values of a wrong kind that are not numbers (a string, None) are left for the
+    range checks, which name the field and the allowed range.
+    """
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.type == "float" or f.type == "int":
+            if isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{f.name} must be a number, got the bool {value!r}")
+            if not _is_number(value):
+                raise ValueError(f"{f.name} must be a number, got {value!r}")
+            if f.type == "float":
+                new = float(value)
+            elif isinstance(value, numbers.Integral):
+                new = int(value)
+            else:  # a float for an int field: left for the field's own check
+                continue
+        elif f.type == "bool":
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"{f.name} must be a bool, got {value!r}")
+            new = bool(value)
+        elif f.type == "str":
+            if not isinstance(value, str):
+                raise ValueError(f"{f.name} must be a str, got {value!r}")
+            new = str(value)
+        elif f.type.startswith("tuple"):
+            if isinstance(value, np.ndarray):
+                value = value.tolist()
+            if not (isinstance(value, (tuple, list)) and all(_is_number(v) for v in value)):
+                raise ValueError(f"{f.name} must be a tuple of numbers, got {value!r}")
+            new = tuple(float(v) for v in value)
+        else:  # pragma: no cover - a field of a new type must be added above
+            raise AssertionError(f"no type normalisation for field {f.name}: {f.type}")
+        object.__setattr__(config, f.name, new)
 
 
 def _check_choice(name: str, value, choices) -> None:

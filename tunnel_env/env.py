@@ -9,7 +9,8 @@ import numpy as np
 from gymnasium import spaces
 
 from tunnel_env import dynamics as dyn
-from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.config import TunnelFlightConfig
+from tunnel_env.info import build_info
 from tunnel_env.layout import ObsLayout
 from tunnel_env.scenarios import REF_SIZE, build_reference
 
@@ -99,7 +100,7 @@ class TunnelFlightEnv(gym.Env):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        self.config = TunnelFlightConfig.from_kwargs(**kwargs)
+        self.config = TunnelFlightConfig.from_mapping(kwargs, caller=type(self).__name__)
         self.render_mode = render_mode
         self.obs_layout = ObsLayout(self.config.lookahead_steps)
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -174,27 +175,7 @@ class TunnelFlightEnv(gym.Env):
     @staticmethod
     def _make_info(buf: np.ndarray) -> dict[str, Any]:
         """Info dict of one env from its info row (views into the fresh copy ``buf``)."""
-        surf = int(buf[dyn.I_SURFACE])
-        f = buf[dyn.I_FORCES:dyn.I_FORCES + 15]
-        return {
-            "cost": float(buf[dyn.I_COST]),
-            "episode_cost": float(buf[dyn.I_EPCOST]),
-            "clearance_m": buf[dyn.I_CLEAR:dyn.I_CLEAR + 4],
-            "min_clearance_m": float(buf[dyn.I_MINCLEAR]),
-            "unsafe": bool(buf[dyn.I_UNSAFE]),
-            "sphere_excursion_m": float(buf[dyn.I_EXCURSION]),
-            "collision": bool(buf[dyn.I_COLLISION]),
-            "collision_surface": SURFACES[surf] if surf >= 0 and buf[dyn.I_COLLISION] else None,
-            "termination": dyn.TERMINATIONS[int(buf[dyn.I_TERM])],
-            "action_clipped": bool(buf[dyn.I_CLIPPED]),
-            "accel_cmd": buf[dyn.I_ACCEL:dyn.I_ACCEL + 4],
-            "ref_pos_m": buf[dyn.I_REFPOS:dyn.I_REFPOS + 3],
-            "tracking_error_m": float(buf[dyn.I_TRACKERR]),
-            "forces_n": {
-                "ground": f[0:3], "ceiling": f[3:6], "sidewall": f[6:9],
-                "corner": f[9:12], "wind": f[12:15],
-            },
-        }
+        return build_info(buf)
 
     # ------------------------------------------------------------------------------
     @property

@@ -22,17 +22,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from tunnel_env import dynamics as dyn
-from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.env import draw_episode, observation_bound
+from tunnel_env.info import build_infos
 from tunnel_env.layout import ObsLayout
 from tunnel_env.scenarios import REF_SIZE
 
-_SURFACE_NAMES = np.array((None, *SURFACES), dtype=object)  # index surface + 1
 # Below this many envs the serial kernel is used: thread wake-up and barrier costs
 # (hundreds of microseconds when the cores are shared) exceed the work (measured with
 # bench/env_step.py: 1 env took ~875 us CPU per step on the parallel kernel).
 PARALLEL_MIN_ENVS = 256
-_TERM_NAMES = np.array(dyn.TERMINATIONS, dtype=object)
 
 
 class TunnelFlightVectorEnv(VectorEnv):
@@ -57,7 +56,7 @@ class TunnelFlightVectorEnv(VectorEnv):
             raise ValueError(f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.config = TunnelFlightConfig.from_kwargs(**kwargs)
+        self.config = TunnelFlightConfig.from_mapping(kwargs, caller=type(self).__name__)
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
@@ -81,6 +80,7 @@ class TunnelFlightVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = []
         self._renderers: list = []
         self._all_true = np.ones(n, dtype=bool)
+        self._was_reset = False  # step() before the first reset() is refused, not run
 
     # ------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
@@ -101,6 +101,7 @@ class TunnelFlightVectorEnv(VectorEnv):
             self._reset_row(i)
         self._elapsed[:] = 0
         self._needs_reset[:] = False
+        self._was_reset = True
         obs, buf = self._new_buffers()
         dyn.observe_batch(self._states, self._params, self._refps, obs, buf)
         return obs, self._make_infos(buf)
@@ -123,8 +124,11 @@ class TunnelFlightVectorEnv(VectorEnv):
 
         :param actions: (num_envs, 4) in [-1, 1] (clipped otherwise).
         :return: (obs (N, size), rewards (N,), terminated (N,), truncated (N,), infos).
+        :raises RuntimeError: before the first ``reset()`` (the state rows are empty).
         :raises ValueError: wrong shape, or NaN/inf entries (named as (env, index)).
         """
+        if not self._was_reset:
+            raise RuntimeError("call reset() before step(): the vector env has no state yet")
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
@@ -157,34 +161,10 @@ class TunnelFlightVectorEnv(VectorEnv):
 
     def _make_infos(self, buf: np.ndarray) -> dict[str, Any]:
         """Vector-convention info (arrays over envs, all masks True) from the info rows."""
-        f = buf[:, dyn.I_FORCES:dyn.I_FORCES + 15]
-        surf = buf[:, dyn.I_SURFACE].astype(np.int64)
-        collision = buf[:, dyn.I_COLLISION] != 0.0
-        surf = np.where(collision, surf, -1)
-        forces = {
-            "ground": f[:, 0:3], "ceiling": f[:, 3:6], "sidewall": f[:, 6:9],
-            "corner": f[:, 9:12], "wind": f[:, 12:15],
-        }
+        infos = build_infos(buf)
         m = self._all_true
-        infos: dict[str, Any] = {
-            "cost": buf[:, dyn.I_COST],
-            "episode_cost": buf[:, dyn.I_EPCOST],
-            "clearance_m": buf[:, dyn.I_CLEAR:dyn.I_CLEAR + 4],
-            "min_clearance_m": buf[:, dyn.I_MINCLEAR],
-            "unsafe": buf[:, dyn.I_UNSAFE] != 0.0,
-            "sphere_excursion_m": buf[:, dyn.I_EXCURSION],
-            "collision": collision,
-            "collision_surface": _SURFACE_NAMES[surf + 1],
-            "termination": _TERM_NAMES[buf[:, dyn.I_TERM].astype(np.int64)],
-            "action_clipped": buf[:, dyn.I_CLIPPED] != 0.0,
-            "accel_cmd": buf[:, dyn.I_ACCEL:dyn.I_ACCEL + 4],
-            "ref_pos_m": buf[:, dyn.I_REFPOS:dyn.I_REFPOS + 3],
-            "tracking_error_m": buf[:, dyn.I_TRACKERR],
-            "forces_n": forces,
-        }
         for k in list(infos):
             infos["_" + k] = m
-        infos["forces_n"] = {**forces, **{"_" + k: m for k in forces}}
         return infos
 
     # ------------------------------------------------------------------------------
