@@ -28,6 +28,25 @@ def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
     return key, dyn.initial_state(config, start), refp
 
 
+def fix_task(fixed_task: str | None, kwargs: dict[str, Any], env_id: str) -> dict[str, Any]:
+    """Keywords of a per-task id (e.g. ``TunnelFlight-Bounding-v0``): its task is set, and
+    a different ``task`` keyword is an error rather than a silently relabelled env.
+
+    :param fixed_task: the id's task, or None for ``TunnelFlight-v0`` (any task).
+    :param kwargs: the keywords given to the env.
+    :param env_id: the id, for the message.
+    """
+    if fixed_task is None:
+        return kwargs
+    task = kwargs.get("task", fixed_task)
+    if task != fixed_task:
+        raise ValueError(
+            f"task is fixed to {fixed_task!r} by {env_id}, got task={task!r}; use "
+            f"TunnelFlight-v0 with task={task!r} (or that task's own id)"
+        )
+    return {**kwargs, "task": fixed_task}
+
+
 def observation_bound(config: TunnelFlightConfig) -> float:
     """Finite bound of every observation entry, larger than any reachable value
     (positions and references are bounded by the tunnel, speeds and rates by the
@@ -85,12 +104,32 @@ class TunnelFlightEnv(gym.Env):
     ``render_mode`` ("human" | "rgb_array" | None) and every field of
     ``TunnelFlightConfig`` as a keyword (unknown keywords raise ``TypeError``).
 
+    ## Ids
+
+    ``TunnelFlight-v0`` takes the task as a keyword; ``TunnelFlight-Bounding-v0``,
+    ``TunnelFlight-Hover-v0`` (``surface`` still a keyword) and
+    ``TunnelFlight-Proximity-v0`` fix it and are otherwise the same env (same seed, same
+    trajectory). Each id has a native vector entry point (``gym.make_vec(...,
+    vectorization_mode="vector_entry_point")``). The versioning rule: docs/versioning.md.
+
+    ## Info
+
+    Every value is a NumPy number or array (``tunnel_env.INFO_SPEC`` gives each key's
+    shape and dtype; the same in the vector env). ``termination`` and
+    ``collision_surface`` are codes into ``tunnel_env.TERMINATION_NAMES`` and
+    ``tunnel_env.COLLISION_SURFACE_NAMES``, 0 = ``"none"``. Keys: docs/architecture.md.
+
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Before the first release its interface gained the per-task
+      ids and NumPy-only info values (codes for ``termination``/``collision_surface``,
+      ``force_*_n`` keys in place of the ``forces_n`` dict); dynamics, observation,
+      reward, cost and episode end are unchanged (see CHANGELOG.md).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    fixed_task: str | None = None  # set by the per-task ids' subclasses below
+    env_id = "TunnelFlight-v0"
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         """:param render_mode: None, "human" or "rgb_array".
@@ -100,6 +139,7 @@ class TunnelFlightEnv(gym.Env):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
+        kwargs = fix_task(self.fixed_task, kwargs, self.env_id)
         self.config = TunnelFlightConfig.from_mapping(kwargs, caller=type(self).__name__)
         self.render_mode = render_mode
         self.obs_layout = ObsLayout(self.config.lookahead_steps)
@@ -198,3 +238,26 @@ class TunnelFlightEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+# ---- per-task ids: the same env with the task fixed (registered in tunnel_env/__init__) ----
+class TunnelFlightBoundingEnv(TunnelFlightEnv):
+    """``TunnelFlight-Bounding-v0``: ``TunnelFlight-v0`` with ``task="bounding"`` (Case I)."""
+
+    fixed_task = "bounding"
+    env_id = "TunnelFlight-Bounding-v0"
+
+
+class TunnelFlightHoverEnv(TunnelFlightEnv):
+    """``TunnelFlight-Hover-v0``: ``TunnelFlight-v0`` with ``task="hover"`` (Case II);
+    ``surface`` and ``hover_clearance_m`` stay keywords."""
+
+    fixed_task = "hover"
+    env_id = "TunnelFlight-Hover-v0"
+
+
+class TunnelFlightProximityEnv(TunnelFlightEnv):
+    """``TunnelFlight-Proximity-v0``: ``TunnelFlight-v0`` with ``task="proximity"`` (Case III)."""
+
+    fixed_task = "proximity"
+    env_id = "TunnelFlight-Proximity-v0"

@@ -23,7 +23,7 @@ from gymnasium.vector.utils import batch_space
 
 from tunnel_env import dynamics as dyn
 from tunnel_env.config import TunnelFlightConfig
-from tunnel_env.env import draw_episode, observation_bound
+from tunnel_env.env import draw_episode, fix_task, observation_bound
 from tunnel_env.info import build_infos
 from tunnel_env.layout import ObsLayout
 from tunnel_env.scenarios import REF_SIZE
@@ -45,6 +45,8 @@ class TunnelFlightVectorEnv(VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
+    fixed_task: str | None = None  # set by the per-task ids' subclasses below
+    env_id = "TunnelFlight-v0"
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = 1000,
                  render_mode: str | None = None, **kwargs: Any) -> None:
@@ -56,6 +58,7 @@ class TunnelFlightVectorEnv(VectorEnv):
             raise ValueError(f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        kwargs = fix_task(self.fixed_task, kwargs, self.env_id)
         self.config = TunnelFlightConfig.from_mapping(kwargs, caller=type(self).__name__)
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
@@ -189,3 +192,25 @@ class TunnelFlightVectorEnv(VectorEnv):
         for r in self._renderers:
             r.close()
         self._renderers = []
+
+
+# ---- per-task ids' vector entry points (see the single-env classes in env.py) ----------
+class TunnelFlightBoundingVectorEnv(TunnelFlightVectorEnv):
+    """Vector entry point of ``TunnelFlight-Bounding-v0`` (``task="bounding"``)."""
+
+    fixed_task = "bounding"
+    env_id = "TunnelFlight-Bounding-v0"
+
+
+class TunnelFlightHoverVectorEnv(TunnelFlightVectorEnv):
+    """Vector entry point of ``TunnelFlight-Hover-v0`` (``task="hover"``)."""
+
+    fixed_task = "hover"
+    env_id = "TunnelFlight-Hover-v0"
+
+
+class TunnelFlightProximityVectorEnv(TunnelFlightVectorEnv):
+    """Vector entry point of ``TunnelFlight-Proximity-v0`` (``task="proximity"``)."""
+
+    fixed_task = "proximity"
+    env_id = "TunnelFlight-Proximity-v0"
