@@ -263,17 +263,42 @@ def test_render_human_returns_none_and_draws(monkeypatch):
     import matplotlib
 
     matplotlib.use("Agg")  # no display in tests; "human" drives the same figure
+    import time
+
     import matplotlib.pyplot as plt
 
-    monkeypatch.setattr(plt, "pause", lambda *_: None)
+    waits = []
+    monkeypatch.setattr(plt, "pause", lambda *a: waits.append(a))
+    monkeypatch.setattr(time, "sleep", lambda *a: waits.append(a))
     env = gym.make("TunnelFlight-v0", task="proximity", render_mode="human")
-    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="found no display"):
+        env.reset(seed=0)
     _, _, _, _, _ = env.step(np.zeros(4, np.float32))
     assert env.render() is None
     renderer = env.unwrapped._renderer
-    assert renderer is not None and len(renderer.ax_side.lines) > 4  # tunnel, vehicle, trail
+    assert not renderer.shows_window and waits == []  # no window: no pacing sleeps
+    assert len(renderer.ax_side.lines) >= 6  # reference, trail, arms, rims, centre
     env.close()
     assert env.unwrapped._renderer is None
+
+
+def test_blitted_frames_equal_a_fresh_full_draw():
+    # The renderer restores a cached background and redraws only the moving artists;
+    # every frame must equal what a new renderer draws from scratch for the same state.
+    from tunnel_env.render import TunnelRenderer
+
+    env = gym.make("TunnelFlight-Bounding-v0", render_mode="rgb_array", randomize=True)
+    env.reset(seed=2)
+    u = env.unwrapped
+    frames = [env.render()]
+    for k in range(12):
+        env.step(np.array([0.3, -0.2, 0.1, 0.0], np.float32))
+        frames.append(env.render())
+        if k in (0, 11):
+            fresh = TunnelRenderer(u.config).draw(u._state[0], u._refp[0], np.array(u._trail))
+            np.testing.assert_array_equal(frames[-1], fresh)
+    assert not np.array_equal(frames[0], frames[-1])  # the picture moves
+    env.close()
 
 
 def test_case_one_cost_is_leaving_the_sphere():

@@ -230,7 +230,8 @@ class TunnelFlightEnv(gym.Env):
         from tunnel_env.render import TunnelRenderer
 
         if self._renderer is None:
-            self._renderer = TunnelRenderer(self.config, human=self.render_mode == "human")
+            self._renderer = TunnelRenderer(self.config, human=self.render_mode == "human",
+                                            render_fps=self.metadata["render_fps"])
         rgb = self._renderer.draw(self._state[0], self._refp[0], np.array(self._trail))
         return None if self.render_mode == "human" else rgb
 
