@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 from matplotlib.patches import Circle
+from numba import njit
 
 from tunnel_env import dynamics as dyn
 from tunnel_env.geometry import ARM_SIGN_X, ARM_SIGN_Y, rotation_from_quat
@@ -29,6 +30,64 @@ _WALL_M = 0.2  # drawn thickness of the tunnel surfaces
 _RIM_POINTS = 25  # polyline points per rotor-disk rim
 # Matplotlib backends that draw to files or memory only: "human" there shows nothing.
 _NON_INTERACTIVE = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
+
+
+@njit(cache=True)
+def _rgba_to_rgb(src: np.ndarray, dst: np.ndarray) -> None:
+    """Copy the RGB channels of an (H, W, 4) buffer into (H, W, 3) (NumPy's strided
+    ``src[..., :3].copy()`` took ~5 ms a frame; this ~0.6 ms)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j, 0] = src[i, j, 0]
+            dst[i, j, 1] = src[i, j, 1]
+            dst[i, j, 2] = src[i, j, 2]
+
+
+class GlyphText:
+    """A line of monospace text pasted from glyph tiles rendered once.
+
+    Drawing a Matplotlib ``Text`` rasterises its glyphs on every draw (~10 ms for the
+    clock line, more than everything else in a frame); pasting pre-rendered tiles
+    costs microseconds. Only the characters in ``CHARS`` can be shown.
+
+    :param fontsize: points.
+    :param dpi: the figure's dots per inch (tiles are made at that resolution).
+    :param facecolor: RGBA background the tiles are rendered on (the figure's).
+    """
+
+    CHARS = "0123456789.-+ =:abcdefghijklmnopqrstuvwxyz"
+
+    def __init__(self, fontsize: float, dpi: float, facecolor) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.font_manager import FontProperties
+
+        prop = FontProperties(family="DejaVu Sans Mono", size=fontsize)
+        probe = FigureCanvasAgg(Figure(dpi=dpi)).get_renderer()
+        ten, height, _ = probe.get_text_width_height_descent("0" * 10, prop, ismath=False)
+        self.cell_w = int(math.ceil(ten / 10))  # the font's advance, rounded up to a pixel
+        self.cell_h = int(math.ceil(height)) + 4
+        n = len(self.CHARS)
+        fig = Figure(figsize=(n * self.cell_w / dpi, self.cell_h / dpi), dpi=dpi,
+                     facecolor=facecolor)
+        canvas = FigureCanvasAgg(fig)
+        for k, ch in enumerate(self.CHARS):  # one Text per character, each in its own cell
+            fig.text((k * self.cell_w + 1) / (n * self.cell_w), 0.5, ch, fontproperties=prop,
+                     va="center_baseline", ha="left")
+        canvas.draw()
+        strip = np.asarray(canvas.buffer_rgba())
+        self._tiles = {ch: strip[:self.cell_h, k * self.cell_w:(k + 1) * self.cell_w].copy()
+                       for k, ch in enumerate(self.CHARS)}
+
+    def paste(self, buf: np.ndarray, text: str, x_px: int, y_px: int) -> None:
+        """Write ``text`` into the RGBA buffer ``buf`` with its top-left at (x_px, y_px)."""
+        for k, ch in enumerate(text):
+            x = x_px + k * self.cell_w
+            tile = self._tiles[ch]
+            h = min(tile.shape[0], buf.shape[0] - y_px)
+            w = min(tile.shape[1], buf.shape[1] - x)
+            if h > 0 and w > 0:
+                buf[y_px:y_px + h, x:x + w] = tile[:h, :w]
 
 
 def display_available(backend: str) -> bool:
@@ -137,11 +196,12 @@ class TunnelRenderer:
                 self._moving.append(circ)
                 lines.append(circ)
         self.ax_side.legend(loc="upper right", fontsize=7)
-        # Static title in the background; only the short clock text is drawn per frame
-        # (text is the dearest artist: its glyphs are rasterised on every draw).
+        # Static title in the background; the clock beside it is pasted from glyph tiles
+        # each frame (GlyphText), at this place in figure coordinates (top-left).
         self.fig.suptitle(f"TunnelFlight {c.task}", fontsize=10, x=0.35)
-        self._clock = self.fig.text(0.55, 0.98, "", fontsize=10, va="top", animated=True)
-        self._moving.append(self._clock)
+        self._clock_xy = (0.55, 0.985)
+        self._clock: GlyphText | None = None  # made with the background (it needs the dpi)
+        self._clock_text = ""
 
     # ------------------------------------------------------------------------------
     def draw(self, state: np.ndarray, refp: np.ndarray, trail: np.ndarray) -> np.ndarray:
@@ -175,22 +235,28 @@ class TunnelRenderer:
                 ln.set_data(pts[:, i] - shift[i], pts[:, j] - shift[j])
             if sphere is not None:
                 sphere_patch[0].center = (sphere[i] - shift[i], sphere[j] - shift[j])
-        self._clock.set_text(f"t = {t:5.1f} s   x = {p[0]:5.2f} m")
+        self._clock_text = f"t = {t:5.1f} s   x = {p[0]:5.2f} m"
         return self._blit()
 
     def _blit(self) -> np.ndarray:
         """Restore the cached background, draw the moving artists, return the pixels."""
         canvas = self.fig.canvas
-        size = canvas.get_width_height()
+        size = canvas.get_width_height(physical=True)
         if self._background is None or self._background_size != size:
             canvas.draw()  # everything not animated: walls, axes, ticks, legend
             self._background = canvas.copy_from_bbox(self.fig.bbox)
             self._background_size = size
+            self._clock = GlyphText(10, self.fig.dpi, self.fig.get_facecolor())
         else:
             canvas.restore_region(self._background)
         for artist in self._moving:
             self.fig.draw_artist(artist)
-        rgb = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        buf = np.asarray(canvas.buffer_rgba())
+        height, width = buf.shape[:2]
+        self._clock.paste(buf, self._clock_text, int(self._clock_xy[0] * width),
+                          int((1.0 - self._clock_xy[1]) * height))
+        rgb = np.empty((height, width, 3), dtype=np.uint8)
+        _rgba_to_rgb(buf, rgb)
         if self.human:
             self._show()
         return rgb
