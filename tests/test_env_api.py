@@ -298,6 +298,12 @@ def test_blitted_frames_equal_a_fresh_full_draw():
             fresh = TunnelRenderer(u.config).draw(u._state[0], u._refp[0], np.array(u._trail))
             np.testing.assert_array_equal(frames[-1], fresh)
     assert not np.array_equal(frames[0], frames[-1])  # the picture moves
+    # A full draw the renderer did not ask for (a window expose or resize in "human")
+    # must leave the last frame on the canvas, moving artists included.
+    renderer = u._renderer
+    renderer.fig.canvas.draw()
+    np.testing.assert_array_equal(np.asarray(renderer.fig.canvas.buffer_rgba())[..., :3],
+                                  frames[-1])
     env.close()
 
 

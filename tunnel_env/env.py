@@ -101,8 +101,10 @@ class TunnelFlightEnv(gym.Env):
 
     ## Arguments
 
-    ``render_mode`` ("human" | "rgb_array" | None) and every field of
-    ``TunnelFlightConfig`` as a keyword (unknown keywords raise ``TypeError``).
+    ``render_mode`` ("human" | "rgb_array" | None; see docs/rendering.md) and every field
+    of ``TunnelFlightConfig`` as a keyword. An unknown keyword raises ``TypeError`` in
+    Python's wording (``... got an unexpected keyword argument 'NAME'``) followed by the
+    allowed ones; numeric fields take Python or NumPy numbers, not bools.
 
     ## Ids
 
@@ -121,10 +123,11 @@ class TunnelFlightEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version. Before the first release its interface gained the per-task
-      ids and NumPy-only info values (codes for ``termination``/``collision_surface``,
-      ``force_*_n`` keys in place of the ``forces_n`` dict); dynamics, observation,
-      reward, cost and episode end are unchanged (see CHANGELOG.md).
+    * v0: initial version (package 0.1.0). Since then (unreleased, still v0): the
+      per-task ids and NumPy-only info values (codes for ``termination`` and
+      ``collision_surface``, ``force_*_n`` keys in place of the ``forces_n`` dict), an
+      interface change only: dynamics, observation, reward, cost and episode end are
+      unchanged (CHANGELOG.md; the rule: docs/versioning.md).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}

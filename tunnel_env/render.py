@@ -139,8 +139,13 @@ class TunnelRenderer:
             FigureCanvasAgg(self.fig)
         self._task = TASK_CODE[config.task]
         self._build()
-        self._background = None  # cached on the first frame (and after a resize)
+        self._background = None  # cached by every full draw (_on_draw)
         self._background_size: tuple[int, int] | None = None
+        self._own_draw = False  # True while _blit itself asks for a full draw
+        self._has_frame = False
+        # Every full draw (ours, or a window's expose/resize in "human") recaches the
+        # background, which a full draw paints without the animated artists.
+        self.fig.canvas.mpl_connect("draw_event", self._on_draw)
         if self.shows_window:
             self._plt.show(block=False)
 
@@ -201,6 +206,7 @@ class TunnelRenderer:
         self.fig.suptitle(f"TunnelFlight {c.task}", fontsize=10, x=0.35)
         self._clock_xy = (0.55, 0.985)
         self._clock: GlyphText | None = None  # made with the background (it needs the dpi)
+        self._clock_dpi = 0.0
         self._clock_text = ""
 
     # ------------------------------------------------------------------------------
@@ -238,24 +244,43 @@ class TunnelRenderer:
         self._clock_text = f"t = {t:5.1f} s   x = {p[0]:5.2f} m"
         return self._blit()
 
-    def _blit(self) -> np.ndarray:
-        """Restore the cached background, draw the moving artists, return the pixels."""
+    def _on_draw(self, event) -> None:
+        """After a full draw: cache the background; when the draw was not ours (a window
+        exposed or resized), put the moving artists back on it."""
         canvas = self.fig.canvas
-        size = canvas.get_width_height(physical=True)
-        if self._background is None or self._background_size != size:
-            canvas.draw()  # everything not animated: walls, axes, ticks, legend
-            self._background = canvas.copy_from_bbox(self.fig.bbox)
-            self._background_size = size
+        self._background = canvas.copy_from_bbox(self.fig.bbox)
+        self._background_size = canvas.get_width_height(physical=True)
+        if self._clock is None or self._clock_dpi != self.fig.dpi:
             self._clock = GlyphText(10, self.fig.dpi, self.fig.get_facecolor())
-        else:
-            canvas.restore_region(self._background)
+            self._clock_dpi = self.fig.dpi
+        if not self._own_draw and self._has_frame:
+            self._paint()
+
+    def _paint(self) -> np.ndarray:
+        """Draw the moving artists and the clock onto the canvas; return its RGBA buffer."""
         for artist in self._moving:
             self.fig.draw_artist(artist)
-        buf = np.asarray(canvas.buffer_rgba())
+        buf = np.asarray(self.fig.canvas.buffer_rgba())
         height, width = buf.shape[:2]
         self._clock.paste(buf, self._clock_text, int(self._clock_xy[0] * width),
                           int((1.0 - self._clock_xy[1]) * height))
-        rgb = np.empty((height, width, 3), dtype=np.uint8)
+        return buf
+
+    def _blit(self) -> np.ndarray:
+        """Restore the cached background, draw the moving artists, return the pixels."""
+        canvas = self.fig.canvas
+        if self._background is None or (
+                self._background_size != canvas.get_width_height(physical=True)):
+            self._own_draw = True
+            try:
+                canvas.draw()  # everything not animated: walls, axes, ticks, legend
+            finally:
+                self._own_draw = False
+        else:
+            canvas.restore_region(self._background)
+        buf = self._paint()
+        self._has_frame = True
+        rgb = np.empty((buf.shape[0], buf.shape[1], 3), dtype=np.uint8)
         _rgba_to_rgb(buf, rgb)
         if self.human:
             self._show()
