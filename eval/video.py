@@ -49,7 +49,7 @@ def _controllers(text: str) -> list[ControllerSpec]:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="python -m eval.video", description=__doc__.splitlines()[0],
-        epilog="Rendering and the views: docs/rendering.md.")
+        epilog="The views and render modes: docs/rendering.md in the TunnelFlight source tree.")
     p.add_argument("--task", choices=TASKS, default="bounding")
     p.add_argument("--policy", "--controllers", dest="controllers", type=_controllers,
                    default=_controllers("mpc_cbf"),

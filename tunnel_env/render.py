@@ -127,7 +127,7 @@ class TunnelRenderer:
                     f"render_mode='human' found no display (matplotlib backend {backend!r}): "
                     "no window opens and frames are not paced. To see episodes, use "
                     "render_mode='rgb_array' (e.g. `python -m eval.video`, or "
-                    "gymnasium.wrappers.RecordVideo); see docs/rendering.md."
+                    "gymnasium.wrappers.RecordVideo)."
                 )
             plt.ion()
             self.fig = plt.figure(figsize=(10, 4), dpi=80)
