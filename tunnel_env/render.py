@@ -184,7 +184,7 @@ class TunnelRenderer:
                 return ln
 
             # One line per kind (the four arms, and the four rims, as one polyline each
-            # broken by NaN): each artist drawn has a fixed cost (~0.2 ms measured), so fewer is faster.
+            # broken by NaN): each artist drawn has a fixed cost (~0.2 ms measured).
             lines = [
                 line(":", color="tab:green", lw=1),  # reference, past
                 line("-", color="tab:green", lw=1.5, label="reference"),  # look-ahead
