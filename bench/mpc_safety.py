@@ -44,9 +44,11 @@ def run_episode(job: tuple) -> dict:
         if terminated or truncated:
             break
     env.close()
+    from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
+
     return {"task": task, "surface": surface, "clearance": clearance, "seed": seed, "steps": n,
-            "collision": bool(info["collision"]), "collision_surface": info["collision_surface"],
-            "termination": info["termination"], "min_clearance_m": min_clear,
+            "collision": bool(info["collision"]), "collision_surface": COLLISION_SURFACE_NAMES[int(info["collision_surface"])],
+            "termination": TERMINATION_NAMES[int(info["termination"])], "min_clearance_m": min_clear,
             "excursion_m": excursion}
 
 

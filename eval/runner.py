@@ -14,6 +14,7 @@ import numpy as np
 from eval import metrics
 from eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
 from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
 
 # Summary fields that measure wall-clock time: they differ between runs and backends.
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")
@@ -151,8 +152,10 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
         if shield:
             rec["intervened"].append(bool(info["shield_intervened"]))
         if terminated or truncated:
-            termination = info.get("termination")
-            collision_surface = info.get("collision_surface")
+            # the info holds codes (0 = "none"); summaries keep names, None for nothing
+            termination = TERMINATION_NAMES[int(info["termination"])]
+            surface = COLLISION_SURFACE_NAMES[int(info["collision_surface"])]
+            collision_surface = None if surface == "none" else surface
             break
     arrays = {k: np.asarray(v) for k, v in rec.items() if v}
     summary = summarize(arrays, config, job, shield, termination if terminated else None,

@@ -9,7 +9,8 @@ import numpy as np
 from gymnasium import spaces
 
 from tunnel_env import dynamics as dyn
-from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.config import TunnelFlightConfig
+from tunnel_env.info import build_info
 from tunnel_env.layout import ObsLayout
 from tunnel_env.scenarios import REF_SIZE, build_reference
 
@@ -25,6 +26,25 @@ def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
     key = np.uint64(rng.integers(0, 2**63, dtype=np.int64))
     refp, start = build_reference(config, rng)
     return key, dyn.initial_state(config, start), refp
+
+
+def fix_task(fixed_task: str | None, kwargs: dict[str, Any], env_id: str) -> dict[str, Any]:
+    """Keywords of a per-task id (e.g. ``TunnelFlight-Bounding-v0``): its task is set, and
+    a different ``task`` keyword is an error rather than a silently relabelled env.
+
+    :param fixed_task: the id's task, or None for ``TunnelFlight-v0`` (any task).
+    :param kwargs: the keywords given to the env.
+    :param env_id: the id, for the message.
+    """
+    if fixed_task is None:
+        return kwargs
+    task = kwargs.get("task", fixed_task)
+    if task != fixed_task:
+        raise ValueError(
+            f"task is fixed to {fixed_task!r} by {env_id}, got task={task!r}; use "
+            f"TunnelFlight-v0 with task={task!r} (or that task's own id)"
+        )
+    return {**kwargs, "task": fixed_task}
 
 
 def observation_bound(config: TunnelFlightConfig) -> float:
@@ -82,15 +102,38 @@ class TunnelFlightEnv(gym.Env):
 
     ## Arguments
 
-    ``render_mode`` ("human" | "rgb_array" | None) and every field of
-    ``TunnelFlightConfig`` as a keyword (unknown keywords raise ``TypeError``).
+    ``render_mode`` ("human" | "rgb_array" | None; see docs/rendering.md) and every field
+    of ``TunnelFlightConfig`` as a keyword. An unknown keyword raises ``TypeError`` in
+    Python's wording (``... got an unexpected keyword argument 'NAME'``) followed by the
+    allowed ones; numeric fields take Python or NumPy numbers, not bools.
+
+    ## Ids
+
+    ``TunnelFlight-v0`` takes the task as a keyword; ``TunnelFlight-Bounding-v0``,
+    ``TunnelFlight-Hover-v0`` (``surface`` still a keyword) and
+    ``TunnelFlight-Proximity-v0`` fix it and are otherwise the same env (same seed, same
+    trajectory). Each id has a native vector entry point (``gym.make_vec(...,
+    vectorization_mode="vector_entry_point")``). The versioning rule: docs/versioning.md.
+
+    ## Info
+
+    Every value is a NumPy number or array (``tunnel_env.INFO_SPEC`` gives each key's
+    shape and dtype; the same in the vector env). ``termination`` and
+    ``collision_surface`` are codes into ``tunnel_env.TERMINATION_NAMES`` and
+    ``tunnel_env.COLLISION_SURFACE_NAMES``, 0 = ``"none"``. Keys: docs/architecture.md.
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version (package 0.1.0). Since then (unreleased, still v0): the
+      per-task ids and NumPy-only info values (codes for ``termination`` and
+      ``collision_surface``, ``force_*_n`` keys in place of the ``forces_n`` dict), an
+      interface change only: dynamics, observation, reward, cost and episode end are
+      unchanged (CHANGELOG.md; the rule: docs/versioning.md).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    fixed_task: str | None = None  # set by the per-task ids' subclasses below
+    env_id = "TunnelFlight-v0"
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         """:param render_mode: None, "human" or "rgb_array".
@@ -100,7 +143,8 @@ class TunnelFlightEnv(gym.Env):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        self.config = TunnelFlightConfig.from_kwargs(**kwargs)
+        kwargs = fix_task(self.fixed_task, kwargs, self.env_id)
+        self.config = TunnelFlightConfig.from_mapping(kwargs, caller=type(self).__name__)
         self.render_mode = render_mode
         self.obs_layout = ObsLayout(self.config.lookahead_steps)
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -175,27 +219,7 @@ class TunnelFlightEnv(gym.Env):
     @staticmethod
     def _make_info(buf: np.ndarray) -> dict[str, Any]:
         """Info dict of one env from its info row (views into the fresh copy ``buf``)."""
-        surf = int(buf[dyn.I_SURFACE])
-        f = buf[dyn.I_FORCES:dyn.I_FORCES + 15]
-        return {
-            "cost": float(buf[dyn.I_COST]),
-            "episode_cost": float(buf[dyn.I_EPCOST]),
-            "clearance_m": buf[dyn.I_CLEAR:dyn.I_CLEAR + 4],
-            "min_clearance_m": float(buf[dyn.I_MINCLEAR]),
-            "unsafe": bool(buf[dyn.I_UNSAFE]),
-            "sphere_excursion_m": float(buf[dyn.I_EXCURSION]),
-            "collision": bool(buf[dyn.I_COLLISION]),
-            "collision_surface": SURFACES[surf] if surf >= 0 and buf[dyn.I_COLLISION] else None,
-            "termination": dyn.TERMINATIONS[int(buf[dyn.I_TERM])],
-            "action_clipped": bool(buf[dyn.I_CLIPPED]),
-            "accel_cmd": buf[dyn.I_ACCEL:dyn.I_ACCEL + 4],
-            "ref_pos_m": buf[dyn.I_REFPOS:dyn.I_REFPOS + 3],
-            "tracking_error_m": float(buf[dyn.I_TRACKERR]),
-            "forces_n": {
-                "ground": f[0:3], "ceiling": f[3:6], "sidewall": f[6:9],
-                "corner": f[9:12], "wind": f[12:15],
-            },
-        }
+        return build_info(buf)
 
     # ------------------------------------------------------------------------------
     @property
@@ -210,7 +234,8 @@ class TunnelFlightEnv(gym.Env):
         from tunnel_env.render import TunnelRenderer
 
         if self._renderer is None:
-            self._renderer = TunnelRenderer(self.config, human=self.render_mode == "human")
+            self._renderer = TunnelRenderer(self.config, human=self.render_mode == "human",
+                                            render_fps=self.metadata["render_fps"])
         rgb = self._renderer.draw(self._state[0], self._refp[0], np.array(self._trail))
         return None if self.render_mode == "human" else rgb
 
@@ -218,3 +243,26 @@ class TunnelFlightEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+# ---- per-task ids: the same env with the task fixed (registered in tunnel_env/__init__) ----
+class TunnelFlightBoundingEnv(TunnelFlightEnv):
+    """``TunnelFlight-Bounding-v0``: ``TunnelFlight-v0`` with ``task="bounding"`` (Case I)."""
+
+    fixed_task = "bounding"
+    env_id = "TunnelFlight-Bounding-v0"
+
+
+class TunnelFlightHoverEnv(TunnelFlightEnv):
+    """``TunnelFlight-Hover-v0``: ``TunnelFlight-v0`` with ``task="hover"`` (Case II);
+    ``surface`` and ``hover_clearance_m`` stay keywords."""
+
+    fixed_task = "hover"
+    env_id = "TunnelFlight-Hover-v0"
+
+
+class TunnelFlightProximityEnv(TunnelFlightEnv):
+    """``TunnelFlight-Proximity-v0``: ``TunnelFlight-v0`` with ``task="proximity"`` (Case III)."""
+
+    fixed_task = "proximity"
+    env_id = "TunnelFlight-Proximity-v0"
