@@ -20,7 +20,7 @@ import os
 import sys
 from pathlib import Path
 
-from eval.runner import learned_run_dir, make_env
+from eval.runner import load_controller, make_env
 from eval.specs import ControllerSpec
 
 TASKS = ("bounding", "hover", "proximity")
@@ -100,14 +100,9 @@ def _policy_and_env(spec: ControllerSpec, task: str, env_kwargs: dict, steps: in
         policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
                                        solver=spec.solver)
         return env, policy
-    from train import load_policy
-
-    policy = load_policy(learned_run_dir(spec, task))
-    if policy.config.task != task:
-        raise SystemExit(f"controller {spec.label!r} was trained for task "
-                         f"{policy.config.task!r}, not {task!r}")
-    kwargs = {**policy.config.env_kwargs, **kwargs}
-    env = make_env(kwargs, steps, spec.shield or bool(policy.shield_at_eval))
+    policy, shield, run_kwargs = load_controller(spec, task)
+    kwargs = {**run_kwargs, **kwargs}
+    env = make_env(kwargs, steps, shield)
     return env, policy
 
 
