@@ -554,10 +554,11 @@ class CBFShield(gym.Wrapper):
         out = applied[0] if hit[0] else action
         obs, reward, terminated, truncated, info = self.env.step(out)
         self._obs = obs
-        info["shield_intervened"] = bool(hit[0])
-        info["shield_correction"] = float(corr[0])
-        info["shield_feasible"] = bool(ok[0])
-        info["shield_slack"] = float(slack[0])
+        # NumPy scalars, as every other info value (clients that batch infos read .dtype)
+        info["shield_intervened"] = np.bool_(hit[0])
+        info["shield_correction"] = np.float64(corr[0])
+        info["shield_feasible"] = np.bool_(ok[0])
+        info["shield_slack"] = np.float64(slack[0])
         info["shield_action"] = np.asarray(out, dtype=np.float32)
         if self.core.penalty:
             reward = float(reward) - self.core.penalty * float(corr[0])
