@@ -14,6 +14,8 @@ import typing
 from dataclasses import dataclass, field
 
 SHIELD_MODES = ("none", "train", "deploy")
+VEC_ENVS = ("auto", "native", "dummy")
+ALGOS = ("ppo", "ppo_lag")
 TUNNEL_ENV_ID = "TunnelFlight-v0"
 
 
@@ -27,6 +29,18 @@ class TrainConfig:
     """none: no shield; train: shield while learning and at evaluation; deploy: only at evaluation"""
     shield_penalty: float = 0.0
     """reward penalty per unit of shield correction (action-space norm), >= 0; only with --shield train"""
+    algo: str = "ppo"
+    """ppo: PPO; ppo_lag: PPO-Lagrangian (cost critic, Lagrange multiplier; needs --cost-limit)"""
+    cost_limit: float | None = None
+    """ppo_lag only (required there): per-episode cost limit d (sum of info['cost'] over an episode), >= 0"""
+    lagrange_init: float = 0.0
+    """ppo_lag: initial Lagrange multiplier, >= 0"""
+    lagrange_ki: float = 0.01
+    """ppo_lag: integral gain K_i of the PID multiplier update; with K_p = K_d = 0 the step of lambda <- max(0, lambda + K_i (J_c - d)), >= 0"""
+    lagrange_kp: float = 0.0
+    """ppo_lag: proportional gain K_p of the PID multiplier update, >= 0"""
+    lagrange_kd: float = 0.0
+    """ppo_lag: derivative gain K_d of the PID multiplier update (on cost increases), >= 0"""
     env_id: str = TUNNEL_ENV_ID
     """Gymnasium id; anything but TunnelFlight-v0 (e.g. Pendulum-v1) ignores task/shield/env_kwargs"""
     env_kwargs: dict[str, typing.Any] = field(default_factory=dict)
@@ -37,8 +51,10 @@ class TrainConfig:
     """environment steps to train for, summed over all envs (> 0)"""
     seed: int = 0
     """seed of the policy, the training envs (seed + i) and the evaluation env (seed + 10_000)"""
+    vec_env: str = "auto"
+    """training vec env: native (batched TunnelFlight, one numba call per step), dummy (SB3 DummyVecEnv of single envs), auto (native for TunnelFlight-v0, else dummy)"""
     n_envs: int = 8
-    """parallel environments (in-process DummyVecEnv), 1..256"""
+    """parallel environments (sub-envs of the training vec env), 1..256"""
     n_steps: int = 256
     """PPO rollout length per env (n_steps * n_envs must be divisible by batch_size)"""
     batch_size: int = 256
@@ -74,6 +90,18 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _choice("shield", self.shield, SHIELD_MODES)
+        _choice("vec_env", self.vec_env, VEC_ENVS)
+        _choice("algo", self.algo, ALGOS)
+        if self.algo == "ppo_lag":
+            c = self.cost_limit
+            if isinstance(c, bool) or not isinstance(c, (int, float)) or not (math.isfinite(c) and c >= 0):
+                raise ValueError(f"cost_limit must be a finite number >= 0 with algo='ppo_lag' "
+                                 f"(per-episode cost), got {c!r}")
+        elif self.cost_limit is not None:
+            raise ValueError("cost_limit only applies with algo='ppo_lag'")
+        if self.vec_env == "native" and self.env_id != TUNNEL_ENV_ID:
+            raise ValueError(f"vec_env 'native' needs env_id {TUNNEL_ENV_ID!r}, got {self.env_id!r}; "
+                             "use vec_env 'dummy' or 'auto'")
         if self.env_id == TUNNEL_ENV_ID:
             from tunnel_env.config import TASKS
 
@@ -100,7 +128,8 @@ class TrainConfig:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if not (0.0 <= self.gae_lambda <= 1.0):
             raise ValueError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
-        for name in ("ent_coef", "shield_penalty"):
+        for name in ("ent_coef", "shield_penalty", "lagrange_init", "lagrange_ki", "lagrange_kp",
+                     "lagrange_kd"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -115,6 +144,13 @@ class TrainConfig:
     @property
     def is_tunnel(self) -> bool:
         return self.env_id == TUNNEL_ENV_ID
+
+    @property
+    def resolved_vec_env(self) -> str:
+        """``native`` or ``dummy`` (``auto`` resolved by env_id)."""
+        if self.vec_env == "auto":
+            return "native" if self.is_tunnel else "dummy"
+        return self.vec_env
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
@@ -193,6 +229,8 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             kind = _json_dict
         elif f.name == "net_arch":
             kind = _int_tuple
+        elif f.name == "cost_limit":
+            kind = float
         default = getattr(defaults, f.name)
         parser.add_argument(
             "--" + f.name.replace("_", "-"),
@@ -200,7 +238,7 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             type=kind,
             default=None,  # None = not given, so --resume can tell overrides apart
             metavar=f.name.upper() if hint is not bool else "BOOL",
-            choices=SHIELD_MODES if f.name == "shield" else None,
+            choices={"shield": SHIELD_MODES, "vec_env": VEC_ENVS, "algo": ALGOS}.get(f.name),
             help=f"{docs.get(f.name, '')} (default: {default!r})",
         )
 

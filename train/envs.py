@@ -1,8 +1,15 @@
 """Environment construction for training and evaluation, one place for both.
 
-Training envs: ``gym.make`` (+ CBF shield when ``shield == "train"``) + ``Monitor``, in a
-``FreshInfoDummyVecEnv`` (DummyVecEnv without the per-step deep copy of the infos),
-wrapped in VecNormalize. Evaluation envs: the benchmark task as
+Training envs (``make_vec_env``), by ``cfg.vec_env``:
+
+* ``native`` (the default for TunnelFlight): ``train.vec_env.TunnelFlightSB3VecEnv`` over
+  the batched ``TunnelFlightVectorEnv`` (+ ``CBFShieldVector`` when ``shield == "train"``),
+  returning exactly what the dummy path returns for the same seeds, several times faster.
+* ``dummy`` (the only choice for other Gymnasium ids): ``gym.make`` (+ ``CBFShield``) +
+  ``Monitor`` in a ``FreshInfoDummyVecEnv`` (DummyVecEnv without the per-step deep copy
+  of the infos).
+
+The trainer wraps either in VecNormalize. Evaluation envs: the benchmark task as
 published (``randomize=False``), shielded when ``shield in ("train", "deploy")``.
 """
 
@@ -55,13 +62,28 @@ def make_env(cfg: TrainConfig, training: bool, monitor: bool = True, **overrides
 
 
 def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, seed: int | None = None):
-    """FreshInfoDummyVecEnv of ``n_envs`` envs seeded ``seed + i`` (seeds apply at the first reset)."""
+    """The SB3 VecEnv of ``n_envs`` envs seeded ``seed + i`` (seeds apply at the first reset).
+
+    :param n_envs: default ``cfg.n_envs``.
+    :param seed: default ``cfg.seed``.
+    """
     n = cfg.n_envs if n_envs is None else n_envs
+    base = cfg.seed if seed is None else seed
+    if cfg.resolved_vec_env == "native":
+        from train.vec_env import make_native_sb3_vec_env
+
+        return make_native_sb3_vec_env(
+            n, env_kwargs(cfg, training), seed=base, shield=shielded(cfg, training),
+            shield_penalty=cfg.shield_penalty if training else 0.0)
+    return make_dummy_vec_env(cfg, training, n, base)
+
+
+def make_dummy_vec_env(cfg: TrainConfig, training: bool, n: int, base: int):
+    """FreshInfoDummyVecEnv of ``n`` single envs (``make_env``) seeded ``base + i``."""
     fns: list[Callable[[], gym.Env]] = [
         (lambda: make_env(cfg, training)) for _ in range(n)
     ]
     venv = _fresh_info_dummy_vec_env_class()(fns)
-    base = cfg.seed if seed is None else seed
     venv.seed(base)
     return venv
 

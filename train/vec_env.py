@@ -1,0 +1,308 @@
+"""Training on the native batched TunnelFlight env through stable-baselines3's VecEnv API.
+
+    from train.vec_env import make_native_sb3_vec_env
+    venv = make_native_sb3_vec_env(n_envs=64, env_kwargs={"task": "bounding"}, seed=0)
+
+Two layers:
+
+* ``SameStepTunnelFlightVectorEnv``: ``TunnelFlightVectorEnv`` (one numba call steps every
+  sub-env) whose sub-envs reset *in the step that ends them*, as SB3 expects, instead of
+  in the next one (the native env's ``NEXT_STEP``). Its metadata says ``SAME_STEP``, so a
+  ``CBFShieldVector`` around it filters every step's action against the observation it
+  returned (the reset one where a sub-env just reset). The finished step's observation
+  is in ``info["final_obs"]`` (rows valid where ``info["_final_obs"]``); unlike
+  Gymnasium's ``SAME_STEP`` convention the other info rows stay those of the finished
+  step (what SB3 puts in the info), and the reset rows' infos are in
+  ``last_reset_infos`` (rows ``last_reset_rows``).
+* ``TunnelFlightSB3VecEnv``: an SB3 ``VecEnv`` over such a (possibly shielded) vector
+  env with exactly what ``DummyVecEnv([Monitor(gym.make(...)) ...])`` returns for the
+  same seeds: float32 rewards, ``dones = terminated | truncated``, one info dict per
+  sub-env with the env's (and shield's) keys, ``TimeLimit.truncated``,
+  ``terminal_observation`` and Monitor's ``episode`` dict (``r``, ``l``, ``t`` and the
+  ``info_keywords``, by default ``episode_cost``) at episode ends. Tested against
+  DummyVecEnv rollouts in ``tests/test_sb3_vec_env.py``.
+
+Sub-env i of a reset seeded ``s`` (``VecEnv.seed(s)`` then ``reset()``) draws exactly what
+a single env reset with ``s + i`` draws, and later episodes continue that env's stream,
+as in DummyVecEnv.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
+
+from tunnel_env import dynamics as dyn
+from tunnel_env.vector_env import TunnelFlightVectorEnv
+
+TUNNEL_ENV_ID = "TunnelFlight-v0"
+
+
+class SameStepTunnelFlightVectorEnv(TunnelFlightVectorEnv):
+    """``TunnelFlightVectorEnv`` with same-step autoreset (see the module docstring).
+
+    The immediate reset draws the same episode the native env would draw one step
+    later (the same per-sub-env generator), so trajectories are unchanged; only when
+    the reset observation is returned moves. This uses the native env's row-reset
+    internals (``_reset_row``, ``_needs_reset``, ``_elapsed``); the equality test
+    against single envs guards that coupling.
+    """
+
+    metadata = {**TunnelFlightVectorEnv.metadata, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.last_reset_rows = np.zeros(0, dtype=np.int64)
+        self.last_reset_infos: dict[str, Any] = {}
+
+    def step(self, actions):
+        obs, rewards, terminated, truncated, infos = super().step(actions)
+        done = terminated | truncated
+        rows = np.flatnonzero(done)
+        self.last_reset_rows = rows
+        if rows.size == 0:
+            self.last_reset_infos = {}
+            return obs, rewards, terminated, truncated, infos
+        infos["final_obs"] = obs.copy()
+        infos["_final_obs"] = done
+        for i in rows:
+            self._reset_row(int(i))
+        # The base step already counted these rows as needing a reset next step: they
+        # are reset now, so the next step advances them like every other row.
+        self._needs_reset[rows] = False
+        self._elapsed[rows] = 0
+        r_obs, r_buf = (np.empty((rows.size, obs.shape[1]), dtype=np.float32),
+                        np.empty((rows.size, dyn.INFO_SIZE)))
+        dyn.observe_batch(self._states[rows], self._params, self._refps[rows], r_obs, r_buf)
+        obs[rows] = r_obs
+        self.last_reset_infos = _strip_masks(self._make_infos(r_buf))
+        return obs, rewards, terminated, truncated, infos
+
+
+def _strip_masks(infos: dict) -> dict:
+    return {k: (_strip_masks(v) if isinstance(v, dict) else v)
+            for k, v in infos.items() if not k.startswith("_")}
+
+
+def _columns(infos: dict, n: int) -> tuple[list[str], list[list]]:
+    """Vector info (arrays over sub-envs) -> keys and one per-sub-env column per key.
+
+    Scalar arrays become Python scalars (``tolist``, what a single env's info holds);
+    row arrays become row views (a single env's info holds views of its fresh row).
+    Keys whose ``_key`` mask is not all True are left out here (``_masked_keys``).
+    """
+    keys, cols = [], []
+    for k, v in infos.items():
+        if k.startswith("_") or k == "final_obs":
+            continue
+        mask = infos.get("_" + k)
+        if mask is not None and not np.all(mask):
+            continue
+        if isinstance(v, dict):
+            sub_keys, sub_cols = _columns(v, n)
+            col = [dict(zip(sub_keys, row, strict=True)) for row in zip(*sub_cols, strict=True)] \
+                if sub_keys else [{} for _ in range(n)]
+        else:
+            a = np.asarray(v)
+            col = a.tolist() if a.ndim == 1 else list(a)
+        keys.append(k)
+        cols.append(col)
+    return keys, cols
+
+
+def _masked_keys(infos: dict) -> list[tuple[str, np.ndarray, Any]]:
+    """(key, mask, values) of top-level keys present for only some sub-envs."""
+    out = []
+    for k, v in infos.items():
+        if k.startswith("_") or k == "final_obs":
+            continue
+        mask = infos.get("_" + k)
+        if mask is not None and not np.all(mask):
+            out.append((k, np.asarray(mask), v))
+    return out
+
+
+def split_infos(infos: dict, n: int) -> list[dict]:
+    """Gymnasium vector info -> one dict per sub-env (what a single env would return)."""
+    keys, cols = _columns(infos, n)
+    out = [dict(zip(keys, row, strict=True)) for row in zip(*cols, strict=True)] if keys \
+        else [{} for _ in range(n)]
+    for k, mask, v in _masked_keys(infos):
+        for i in np.flatnonzero(mask):
+            out[i][k] = v[i].item() if isinstance(v, np.ndarray) and v.ndim == 1 else v[i]
+    return out
+
+
+def _base(env) -> SameStepTunnelFlightVectorEnv:
+    base = env.unwrapped
+    if not isinstance(base, SameStepTunnelFlightVectorEnv):
+        raise TypeError(
+            f"TunnelFlightSB3VecEnv needs a SameStepTunnelFlightVectorEnv (optionally wrapped, "
+            f"e.g. by CBFShieldVector), got {type(base).__name__}"
+        )
+    return base
+
+
+class TunnelFlightSB3VecEnv(VecEnv):
+    """SB3 VecEnv over a same-step-autoreset TunnelFlight vector env (module docstring).
+
+    :param venv: ``SameStepTunnelFlightVectorEnv``, optionally wrapped by Gymnasium vector
+        wrappers that keep same-step semantics (``CBFShieldVector``).
+    :param info_keywords: info keys copied into Monitor's ``episode`` dict at episode ends.
+    """
+
+    def __init__(self, venv: gym.vector.VectorEnv, info_keywords: Sequence[str] = ("episode_cost",)):
+        self.venv = venv
+        self._base = _base(venv)
+        self.info_keywords = tuple(info_keywords)
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        n = self.num_envs
+        self._ep_return = np.zeros(n)  # float64 running sums, as Monitor sums Python floats
+        self._ep_length = np.zeros(n, dtype=np.int64)
+        self._t_start = time.time()
+        self._actions: np.ndarray | None = None
+        self._shielded = _is_shielded(venv)
+
+    # -- the VecEnv protocol --------------------------------------------------------------
+    def reset(self):
+        seeds = self._seeds
+        if any(s is not None for s in seeds) and any(s is None for s in seeds):
+            raise ValueError(f"seed every sub-env or none (VecEnv.seed does); got seeds {seeds}")
+        if any(self._options):
+            raise ValueError(f"reset options are not supported by TunnelFlight, got {self._options}")
+        obs, infos = self.venv.reset(seed=None if seeds[0] is None else [int(s) for s in seeds])
+        self.reset_infos = split_infos(infos, self.num_envs)
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
+        self._reset_seeds()
+        self._reset_options()
+        return np.array(obs, dtype=np.float32, copy=True)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        if self._actions is None:
+            raise RuntimeError("step_async must be called before step_wait")
+        obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
+        self._actions = None
+        rewards = np.asarray(rewards, dtype=np.float64)
+        terminated = np.asarray(terminated, dtype=bool)
+        truncated = np.asarray(truncated, dtype=bool)
+        dones = terminated | truncated
+        self._ep_return += rewards
+        self._ep_length += 1
+        per_env = split_infos(infos, self.num_envs)
+        timeouts = (truncated & ~terminated).tolist()
+        for i, info in enumerate(per_env):
+            info["TimeLimit.truncated"] = timeouts[i]
+        ended = np.flatnonzero(dones)
+        if ended.size:
+            t = round(time.time() - self._t_start, 6)
+            final_obs = infos["final_obs"]
+            reset_rows = self._base.last_reset_rows.tolist()
+            reset_infos = split_infos(self._base.last_reset_infos, len(reset_rows))
+            for i in ended.tolist():
+                info = per_env[i]
+                ep = {"r": round(float(self._ep_return[i]), 6), "l": int(self._ep_length[i]), "t": t}
+                for key in self.info_keywords:
+                    ep[key] = info[key]
+                # Monitor's key order: the env's keys, episode, then DummyVecEnv's two.
+                del info["TimeLimit.truncated"]
+                info["episode"] = ep
+                info["TimeLimit.truncated"] = timeouts[i]
+                info["terminal_observation"] = final_obs[i]
+                self._ep_return[i] = 0.0
+                self._ep_length[i] = 0
+            for j, i in enumerate(reset_rows):
+                self.reset_infos[i] = reset_infos[j]
+        return (np.array(obs, dtype=np.float32, copy=True), rewards.astype(np.float32),
+                dones, per_env)
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The attribute of the vector env (first wrapper that has it): shared by all sub-envs."""
+        value = _find_attr(self.venv, attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set an attribute on the vector env; only for all sub-envs at once."""
+        if len(list(self._get_indices(indices))) != self.num_envs:
+            raise ValueError("the native vector env holds one attribute for all sub-envs; "
+                             f"set_attr({attr_name!r}) must target every index")
+        setattr(self._base, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs):
+        raise NotImplementedError(
+            f"env_method({method_name!r}): the native vector env has no per-sub-env env objects; "
+            "use --vec-env dummy for code that calls methods of single envs"
+        )
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        """Monitor: True (this VecEnv adds Monitor's episode info); CBFShield: True when shielded."""
+        from stable_baselines3.common.monitor import Monitor
+
+        from tunnel_env.shield import CBFShield
+
+        wrapped = (issubclass(Monitor, wrapper_class)
+                   or (self._shielded and issubclass(CBFShield, wrapper_class)))
+        return [wrapped for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.venv.render()
+        return list(frames) if frames is not None else [None] * self.num_envs
+
+
+def _find_attr(env, name: str):
+    while True:
+        if name in getattr(env, "__dict__", {}) or hasattr(type(env), name):
+            return getattr(env, name)
+        inner = getattr(env, "env", None)
+        if inner is None or inner is env:
+            raise AttributeError(f"the vector env has no attribute {name!r}")
+        env = inner
+
+
+def _is_shielded(venv) -> bool:
+    from tunnel_env.shield import CBFShieldVector
+
+    env = venv
+    while env is not None:
+        if isinstance(env, CBFShieldVector):
+            return True
+        env = getattr(env, "env", None)
+    return False
+
+
+def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = None,
+                            shield: bool = False, shield_penalty: float = 0.0,
+                            info_keywords: Sequence[str] = ("episode_cost",)) -> TunnelFlightSB3VecEnv:
+    """The SB3 VecEnv of ``n_envs`` native TunnelFlight sub-envs, optionally shielded.
+
+    :param env_kwargs: ``gym.make`` keywords of the single env: ``TunnelFlightConfig``
+        fields and ``max_episode_steps`` (default: the registration's 1000).
+    :param seed: sub-env i is seeded ``seed + i`` at the first reset (None: unseeded).
+    :param shield: wrap in ``CBFShieldVector`` (default barrier preset) with ``shield_penalty``.
+    """
+    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+
+    kw = dict(env_kwargs)
+    max_steps = kw.pop("max_episode_steps", gym.spec(TUNNEL_ENV_ID).max_episode_steps)
+    env: gym.vector.VectorEnv = SameStepTunnelFlightVectorEnv(
+        num_envs=n_envs, max_episode_steps=max_steps, **kw)
+    if shield:
+        from tunnel_env.shield import CBFShieldVector
+
+        env = CBFShieldVector(env, penalty=shield_penalty)
+    venv = TunnelFlightSB3VecEnv(env, info_keywords=info_keywords)
+    if seed is not None:
+        venv.seed(seed)
+    return venv
