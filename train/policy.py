@@ -90,14 +90,18 @@ def load_policy(run_dir: str | os.PathLike, checkpoint: str | None = None, devic
     return TrainedPolicy(model, vecnorm, cfg)
 
 
-def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu"):
-    """(PPO model, VecNormalize or None, meta) from a folder holding meta.json + files."""
+def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu", algo_class=None):
+    """(model, VecNormalize or None, meta) from a folder holding meta.json + files.
+
+    :param algo_class: the SB3 class to load with (``train.trainer.algo_class``); None: PPO,
+        enough to predict with any run (a PPO-Lagrangian zip loads as PPO without its multiplier).
+    """
     from stable_baselines3 import PPO
 
     folder = Path(folder)
     meta, blobs = rd.verified_files(folder)
     try:
-        model = PPO.load(io.BytesIO(blobs[rd.MODEL]), env=env, device=device)
+        model = (algo_class or PPO).load(io.BytesIO(blobs[rd.MODEL]), env=env, device=device)
     except Exception as err:  # zip/torch errors vary; say which file and why
         raise rd.CheckpointError(f"cannot load {folder / rd.MODEL}: {type(err).__name__}: {err}") from None
     vecnorm = rd.load_vecnorm(blobs.get(rd.VECNORM), str(folder))

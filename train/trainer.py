@@ -52,7 +52,6 @@ def start_or_resume(cfg: TrainConfig | None, run_dir: str | Path, resume: bool,
 def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> dict:
     """Train ``cfg`` in ``run_dir``; from ``checkpoint`` when given."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(cfg.torch_threads)
@@ -65,12 +64,12 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
         venv = make_vec_env(cfg, training=True)
         if cfg.normalize:
             venv = VecNormalize(venv, gamma=cfg.gamma)
-        model = PPO(
+        model = algo_class(cfg)(
             "MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
             gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
             policy_kwargs={"net_arch": list(cfg.net_arch)}, tensorboard_log=str(run_dir / "tb"),
-            seed=cfg.seed, device=cfg.device, verbose=0,
+            seed=cfg.seed, device=cfg.device, verbose=0, **algo_kwargs(cfg),
         )
         start_step = 0
     else:
@@ -79,7 +78,7 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
         start_step = int(rd.read_json(checkpoint / rd.META, "checkpoint meta")["num_timesteps"])
         # Fresh env seeds after a resume: replaying the first episodes again would bias it.
         venv = make_vec_env(cfg, training=True, seed=cfg.seed + start_step)
-        model, vecnorm, _ = load_model_files(checkpoint, device=cfg.device)
+        model, vecnorm, _ = load_model_files(checkpoint, device=cfg.device, algo_class=algo_class(cfg))
         if vecnorm is not None:
             vecnorm.set_venv(venv)
             venv = vecnorm
@@ -100,7 +99,7 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
     if remaining > 0:
         model.learn(
             total_timesteps=remaining, callback=callbacks, reset_num_timesteps=checkpoint is None,
-            tb_log_name="PPO", progress_bar=cfg.progress_bar,
+            tb_log_name=ALGO_NAMES[cfg.algo], progress_bar=cfg.progress_bar,
         )
     train_s = time.perf_counter() - t0
 
@@ -128,6 +127,29 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
     return summary
 
 
+ALGO_NAMES = {"ppo": "PPO", "ppo_lag": "PPO-Lagrangian"}
+
+
+def algo_class(cfg: TrainConfig):
+    """The SB3 algorithm class of ``cfg.algo``."""
+    if cfg.algo == "ppo_lag":
+        from train.ppo_lag import PPOLagrangian
+
+        return PPOLagrangian
+    from stable_baselines3 import PPO
+
+    return PPO
+
+
+def algo_kwargs(cfg: TrainConfig) -> dict:
+    """The algorithm's own constructor arguments beyond PPO's."""
+    if cfg.algo != "ppo_lag":
+        return {}
+    return {"cost_limit": cfg.cost_limit, "lagrange_init": cfg.lagrange_init,
+            "lagrange_kp": cfg.lagrange_kp, "lagrange_ki": cfg.lagrange_ki,
+            "lagrange_kd": cfg.lagrange_kd}
+
+
 def _upto(path: Path, step: int, what: str) -> list[dict]:
     """Entries of a history file up to ``step`` (later ones belong to the lost future)."""
     if not path.is_file():
@@ -136,6 +158,7 @@ def _upto(path: Path, step: int, what: str) -> list[dict]:
 
 
 def _title(cfg: TrainConfig) -> str:
+    name = ALGO_NAMES[cfg.algo] + (f" (cost limit {cfg.cost_limit:g})" if cfg.algo == "ppo_lag" else "")
     if not cfg.is_tunnel:
-        return f"PPO on {cfg.env_id}, seed {cfg.seed}"
-    return f"PPO on TunnelFlight {cfg.task}, shield={cfg.shield}, seed {cfg.seed}"
+        return f"{name} on {cfg.env_id}, seed {cfg.seed}"
+    return f"{name} on TunnelFlight {cfg.task}, shield={cfg.shield}, seed {cfg.seed}"

@@ -1,0 +1,302 @@
+"""PPO-Lagrangian: PPO (stable-baselines3) with a cost critic and a Lagrange multiplier.
+
+    from train.ppo_lag import PPOLagrangian
+    model = PPOLagrangian("MlpPolicy", venv, cost_limit=25.0)   # per-episode cost
+    model.learn(200_000)
+
+The constrained problem is max_pi J_r(pi) s.t. J_c(pi) <= d, with J_c the expected
+episode cost (sum of ``info["cost"]`` over an episode) and d = ``cost_limit``. What
+is added to SB3's PPO, and nothing else:
+
+* **Cost critic.** ``CostCriticPolicy`` is SB3's ``ActorCriticPolicy`` plus a separate
+  MLP V_c(s) (the value net's hidden sizes and activation), in the same Adam
+  optimizer. It regresses the cost returns (MSE, its own pass over the same
+  minibatches after PPO's update, gradient norm clipped at ``max_grad_norm``).
+* **Cost advantages.** Each rollout stores ``info["cost"]`` per step; cost returns and
+  advantages A_c are GAE(gamma, gae_lambda) over the costs with V_c, exactly as SB3
+  computes them for rewards (time-limit truncations bootstrapped with gamma V_c of the
+  final observation, as SB3 does with V).
+* **Multiplier update** (PID Lagrangian, Stooke et al. 2020, "Responsive Safety in
+  Reinforcement Learning by PID Lagrangian Methods"), once per rollout, before the
+  policy update, from J_c = the mean cost of the episodes that *ended* in the rollout
+  (no update when none ended)::
+
+      e = J_c - d
+      I <- max(0, I + K_i e)                        (I starts at lagrange_init)
+      D = max(0, J_c - J_c,previous)                (0 at the first update)
+      lambda = max(0, K_p e + I + K_d D)
+
+  With K_p = K_d = 0 (the defaults) this is projected gradient ascent on the
+  multiplier, lambda <- max(0, lambda + K_i (J_c - d)): it rises while the episode
+  cost is above the limit and falls (to 0 at most) below it.
+* **Policy loss.** PPO's clipped surrogate with the advantage
+  (A_r - lambda A_c) / (1 + lambda), where A_r is standardised over the rollout (when
+  ``normalize_advantage``; SB3 does it per minibatch, here per rollout so that the
+  1 / (1 + lambda) scale survives) and A_c is centred over the rollout (not scaled:
+  lambda weighs cost in its own units, OmniSafe's convention).
+
+Logged to TensorBoard: ``lagrangian/multiplier``, ``lagrangian/ep_cost_mean`` (the J_c
+used), ``lagrangian/cost_limit``, ``train/cost_value_loss``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+from stable_baselines3.common.utils import obs_as_tensor
+from torch import nn
+from torch.nn import functional as F
+
+
+@dataclass(frozen=True)
+class LagrangeState:
+    """The PID Lagrangian's state (SB3's save stores it with the model; resume keeps it)."""
+
+    multiplier: float
+    integral: float
+    prev_cost: float | None
+
+
+def pid_lagrange_update(state: LagrangeState, ep_cost: float, cost_limit: float,
+                        kp: float, ki: float, kd: float) -> LagrangeState:
+    """One multiplier update (module docstring).
+
+    :param ep_cost: J_c, the mean episode cost measured in this rollout.
+    :param cost_limit: d, the per-episode cost limit.
+    """
+    err = ep_cost - cost_limit
+    integral = max(0.0, state.integral + ki * err)
+    deriv = 0.0 if state.prev_cost is None else max(0.0, ep_cost - state.prev_cost)
+    multiplier = max(0.0, kp * err + integral + kd * deriv)
+    return LagrangeState(float(multiplier), float(integral), float(ep_cost))
+
+
+class CostCriticPolicy(ActorCriticPolicy):
+    """``ActorCriticPolicy`` with a separate cost value MLP (``cost_net``)."""
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        arch = self.net_arch["vf"] if isinstance(self.net_arch, dict) else list(self.net_arch)
+        layers: list[nn.Module] = []
+        last = self.features_dim
+        for width in arch:
+            layers += [nn.Linear(last, width), self.activation_fn()]
+            last = width
+        layers.append(nn.Linear(last, 1))
+        self.cost_net = nn.Sequential(*layers).to(self.device)
+        if self.ortho_init:  # the value net's initialisation (SB3: hidden sqrt 2, output 1)
+            self.cost_net[:-1].apply(partial(self.init_weights, gain=np.sqrt(2)))
+            self.cost_net[-1].apply(partial(self.init_weights, gain=1.0))
+        # One optimizer over all parameters; PPO's update leaves the cost net's
+        # gradients empty (Adam skips them) and the cost pass leaves the others empty.
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def predict_cost_values(self, obs) -> th.Tensor:
+        """V_c(obs), shape (n, 1)."""
+        features = BaseModel.extract_features(self, obs, self.vf_features_extractor)
+        return self.cost_net(features)
+
+
+class CostRolloutBuffer(RolloutBuffer):
+    """``RolloutBuffer`` plus per-step costs, cost values, cost returns and advantages."""
+
+    def reset(self) -> None:
+        super().reset()
+        shape = (self.buffer_size, self.n_envs)
+        self.costs = np.zeros(shape, dtype=np.float32)
+        self.cost_values = np.zeros(shape, dtype=np.float32)
+        self.cost_returns = np.zeros(shape, dtype=np.float32)
+        self.cost_advantages = np.zeros(shape, dtype=np.float32)
+
+    def add_costs(self, costs: np.ndarray, cost_values: th.Tensor) -> None:
+        """Store the step's costs and V_c at the position the next ``add`` fills."""
+        self.costs[self.pos] = np.asarray(costs, dtype=np.float32)
+        self.cost_values[self.pos] = cost_values.clone().cpu().numpy().flatten()
+
+    def compute_cost_returns_and_advantage(self, last_cost_values: th.Tensor, dones: np.ndarray) -> None:
+        """GAE over the costs, the recursion SB3 uses for rewards."""
+        last = last_cost_values.clone().cpu().numpy().flatten()
+        gae = 0.0
+        for step in reversed(range(self.buffer_size)):
+            if step == self.buffer_size - 1:
+                non_terminal = 1.0 - dones.astype(np.float32)
+                next_values = last
+            else:
+                non_terminal = 1.0 - self.episode_starts[step + 1]
+                next_values = self.cost_values[step + 1]
+            delta = self.costs[step] + self.gamma * next_values * non_terminal - self.cost_values[step]
+            gae = delta + self.gamma * self.gae_lambda * non_terminal * gae
+            self.cost_advantages[step] = gae
+        self.cost_returns = self.cost_advantages + self.cost_values
+
+
+class PPOLagrangian(PPO):
+    """PPO-Lagrangian (module docstring).
+
+    :param cost_limit: d, the per-episode cost limit, >= 0.
+    :param lagrange_init: initial multiplier, >= 0.
+    :param lagrange_kp, lagrange_ki, lagrange_kd: PID gains, >= 0 (K_i is the step size
+        of the plain gradient-ascent update).
+    :param kwargs: SB3 PPO arguments.
+    """
+
+    policy_aliases = {"MlpPolicy": CostCriticPolicy}
+
+    def __init__(self, policy, env, cost_limit: float = 25.0, lagrange_init: float = 0.0,
+                 lagrange_kp: float = 0.0, lagrange_ki: float = 0.01, lagrange_kd: float = 0.0,
+                 _init_setup_model: bool = True, **kwargs: Any):
+        for name, v in (("cost_limit", cost_limit), ("lagrange_init", lagrange_init),
+                        ("lagrange_kp", lagrange_kp), ("lagrange_ki", lagrange_ki),
+                        ("lagrange_kd", lagrange_kd)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        self.cost_limit = float(cost_limit)
+        self.lagrange_kp, self.lagrange_ki, self.lagrange_kd = float(lagrange_kp), float(lagrange_ki), float(lagrange_kd)
+        self.lagrange_state = LagrangeState(float(lagrange_init), float(lagrange_init), None)
+        kwargs.setdefault("rollout_buffer_class", CostRolloutBuffer)
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if not isinstance(self.policy, CostCriticPolicy):
+            raise TypeError(f"PPOLagrangian needs a CostCriticPolicy, got {type(self.policy).__name__}")
+        if not isinstance(self.rollout_buffer, CostRolloutBuffer):
+            raise TypeError(f"PPOLagrangian needs a CostRolloutBuffer, got {type(self.rollout_buffer).__name__}")
+        self._ep_cost_running = np.zeros(self.n_envs)
+        self._ended_costs: list[float] = []
+
+    @property
+    def multiplier(self) -> float:
+        return self.lagrange_state.multiplier
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_ep_cost_running", "_ended_costs"]
+
+    # -- rollouts: PPO's collect_rollouts, plus costs -------------------------------------
+    def collect_rollouts(self, env, callback, rollout_buffer: CostRolloutBuffer, n_rollout_steps: int) -> bool:
+        assert self._last_obs is not None, "No previous observation was provided"
+        self.policy.set_training_mode(False)
+        n_steps = 0
+        rollout_buffer.reset()
+        self._ended_costs = []
+        if len(self._ep_cost_running) != env.num_envs:
+            self._ep_cost_running = np.zeros(env.num_envs)
+        if self.use_sde:
+            self.policy.reset_noise(env.num_envs)
+        callback.on_rollout_start()
+        while n_steps < n_rollout_steps:
+            if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
+                self.policy.reset_noise(env.num_envs)
+            with th.no_grad():
+                obs_tensor = obs_as_tensor(self._last_obs, self.device)
+                actions, values, log_probs = self.policy(obs_tensor)
+                cost_values = self.policy.predict_cost_values(obs_tensor)
+            actions = actions.cpu().numpy()
+            clipped_actions = actions
+            if isinstance(self.action_space, spaces.Box):
+                if self.policy.squash_output:
+                    clipped_actions = self.policy.unscale_action(clipped_actions)
+                else:
+                    clipped_actions = np.clip(actions, self.action_space.low, self.action_space.high)
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+            if isinstance(self.action_space, spaces.Discrete):
+                actions = actions.reshape(-1, 1)
+            costs = _costs(infos)
+            self._ep_cost_running += costs
+            for idx in np.flatnonzero(dones):
+                self._ended_costs.append(float(self._ep_cost_running[idx]))
+                self._ep_cost_running[idx] = 0.0
+                info = infos[idx]
+                if info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
+                    # A time limit is not a terminal state: bootstrap both values (SB3 #633).
+                    terminal_obs = self.policy.obs_to_tensor(info["terminal_observation"])[0]
+                    with th.no_grad():
+                        rewards[idx] += self.gamma * self.policy.predict_values(terminal_obs)[0].item()
+                        costs[idx] += self.gamma * self.policy.predict_cost_values(terminal_obs)[0].item()
+            rollout_buffer.add_costs(costs, cost_values)
+            rollout_buffer.add(self._last_obs, actions, rewards, self._last_episode_starts, values, log_probs)
+            self._last_obs = new_obs
+            self._last_episode_starts = dones
+        with th.no_grad():
+            last_obs = obs_as_tensor(new_obs, self.device)
+            values = self.policy.predict_values(last_obs)
+            last_cost_values = self.policy.predict_cost_values(last_obs)
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+        rollout_buffer.compute_cost_returns_and_advantage(last_cost_values, dones)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    # -- the update -----------------------------------------------------------------------
+    def train(self) -> None:
+        if self._ended_costs:
+            ep_cost = float(np.mean(self._ended_costs))
+            self.lagrange_state = pid_lagrange_update(
+                self.lagrange_state, ep_cost, self.cost_limit,
+                self.lagrange_kp, self.lagrange_ki, self.lagrange_kd)
+            self.logger.record("lagrangian/ep_cost_mean", ep_cost)
+        lam = self.lagrange_state.multiplier
+        self.logger.record("lagrangian/multiplier", lam)
+        self.logger.record("lagrangian/cost_limit", self.cost_limit)
+
+        buf = self.rollout_buffer
+        adv_r = buf.advantages.astype(np.float64)
+        if self.normalize_advantage and adv_r.size > 1:
+            adv_r = (adv_r - adv_r.mean()) / (adv_r.std() + 1e-8)
+        adv_c = buf.cost_advantages.astype(np.float64)
+        adv_c = adv_c - adv_c.mean()
+        buf.advantages = ((adv_r - lam * adv_c) / (1.0 + lam)).astype(np.float32)
+        normalize = self.normalize_advantage
+        self.normalize_advantage = False  # already standardised above (per rollout)
+        try:
+            super().train()
+        finally:
+            self.normalize_advantage = normalize
+        self._train_cost_critic()
+
+    def _train_cost_critic(self) -> None:
+        """n_epochs passes of MSE regression of V_c on the cost returns."""
+        buf = self.rollout_buffer
+        self.policy.set_training_mode(True)
+        obs = buf.observations if buf.generator_ready else buf.swap_and_flatten(buf.observations)
+        obs_t = obs_as_tensor(obs, self.device)
+        target = th.as_tensor(buf.swap_and_flatten(buf.cost_returns).reshape(-1), device=self.device)
+        n = target.shape[0]
+        losses = []
+        for _ in range(self.n_epochs):
+            perm = np.random.permutation(n)  # the global NumPy stream, as SB3's minibatches
+            for start in range(0, n, self.batch_size):
+                idx = th.as_tensor(perm[start:start + self.batch_size], device=self.device)
+                pred = self.policy.predict_cost_values(obs_t[idx]).flatten()
+                loss = F.mse_loss(target[idx], pred)
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.cost_net.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+                losses.append(loss.item())
+        self.policy.set_training_mode(False)
+        self.logger.record("train/cost_value_loss", float(np.mean(losses)))
+
+
+def _costs(infos) -> np.ndarray:
+    try:
+        return np.array([info["cost"] for info in infos], dtype=np.float64)
+    except KeyError:
+        raise KeyError("PPOLagrangian needs the per-step cost in info['cost'] from every env step; "
+                       f"this env's info has keys {sorted(infos[0])}") from None
