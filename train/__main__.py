@@ -4,6 +4,7 @@
         --run-dir runs/bounding_none
     python -m train --run-dir runs/bounding_none --resume            # after an interruption
     python -m train --run-dir runs/bounding_none --resume --total-timesteps 500000  # extend
+    python -m train --seeds 0-4 --workers 2 --task bounding --run-dir runs/bounding  # sweep
 
 Every ``TrainConfig`` field is an option (``--help`` lists them with their docs).
 """
@@ -27,6 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--run-dir", required=True, help="run directory (created; must not hold a run unless --resume)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
     add_config_arguments(parser)
+    from train.sweep import add_sweep_arguments
+
+    add_sweep_arguments(parser)
     return parser
 
 
@@ -37,6 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if any(getattr(args, a) is not None for a in ("seeds", "workers", "backend", "address")):
+            from train.sweep import sweep_main
+
+            return sweep_main(args, config_from_args(args))
         if args.resume:
             overrides = {
                 f.name: getattr(args, f.name)
