@@ -90,52 +90,58 @@ def _strip_masks(infos: dict) -> dict:
             for k, v in infos.items() if not k.startswith("_")}
 
 
-def _columns(infos: dict, n: int) -> tuple[list[str], list[list]]:
-    """Vector info (arrays over sub-envs) -> keys and one per-sub-env column per key.
+def _all_set(mask, seen: dict[int, bool]) -> bool:
+    """Whether a ``_key`` mask is all True; envs share one mask object across keys
+    (the native env one per env, the shield one per step), so each is checked once."""
+    key = id(mask)
+    if key not in seen:
+        seen[key] = bool(np.all(mask))
+    return seen[key]
+
+
+def _columns(infos: dict, n: int, seen: dict[int, bool]) -> tuple[list[str], list[list], list]:
+    """Vector info (arrays over sub-envs) -> keys, one per-sub-env column per key, and
+    the (key, mask, values) of keys present for only some sub-envs.
 
     Scalar arrays become Python scalars (``tolist``, what a single env's info holds);
     row arrays become row views (a single env's info holds views of its fresh row).
-    Keys whose ``_key`` mask is not all True are left out here (``_masked_keys``).
     """
-    keys, cols = [], []
+    keys, cols, partial = [], [], []
     for k, v in infos.items():
         if k.startswith("_") or k == "final_obs":
             continue
         mask = infos.get("_" + k)
-        if mask is not None and not np.all(mask):
+        if mask is not None and not _all_set(mask, seen):
+            partial.append((k, np.asarray(mask), v))
             continue
         if isinstance(v, dict):
-            sub_keys, sub_cols = _columns(v, n)
+            sub_keys, sub_cols, sub_partial = _columns(v, n, seen)
             col = [dict(zip(sub_keys, row, strict=True)) for row in zip(*sub_cols, strict=True)] \
                 if sub_keys else [{} for _ in range(n)]
+            for sk, smask, sv in sub_partial:
+                for i in np.flatnonzero(smask):
+                    col[i][sk] = _item(sv, i)
         else:
             a = np.asarray(v)
             col = a.tolist() if a.ndim == 1 else list(a)
         keys.append(k)
         cols.append(col)
-    return keys, cols
+    return keys, cols, partial
 
 
-def _masked_keys(infos: dict) -> list[tuple[str, np.ndarray, Any]]:
-    """(key, mask, values) of top-level keys present for only some sub-envs."""
-    out = []
-    for k, v in infos.items():
-        if k.startswith("_") or k == "final_obs":
-            continue
-        mask = infos.get("_" + k)
-        if mask is not None and not np.all(mask):
-            out.append((k, np.asarray(mask), v))
-    return out
+def _item(v, i: int):
+    return v[i].item() if isinstance(v, np.ndarray) and v.ndim == 1 else v[i]
 
 
 def split_infos(infos: dict, n: int) -> list[dict]:
-    """Gymnasium vector info -> one dict per sub-env (what a single env would return)."""
-    keys, cols = _columns(infos, n)
+    """Gymnasium vector info -> one dict per sub-env (what a single env would return):
+    a key whose ``_key`` mask is False for a sub-env is absent from that sub-env's dict."""
+    keys, cols, partial = _columns(infos, n, {})
     out = [dict(zip(keys, row, strict=True)) for row in zip(*cols, strict=True)] if keys \
         else [{} for _ in range(n)]
-    for k, mask, v in _masked_keys(infos):
+    for k, mask, v in partial:
         for i in np.flatnonzero(mask):
-            out[i][k] = v[i].item() if isinstance(v, np.ndarray) and v.ndim == 1 else v[i]
+            out[i][k] = _item(v, i)
     return out
 
 
