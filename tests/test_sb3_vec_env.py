@@ -108,6 +108,11 @@ def test_split_infos_keeps_only_masked_in_entries():
     assert out[0].keys() == {"a", "d"} and out[1].keys() == {"a", "d", "b"}
     assert out[1]["b"] == 4 and type(out[1]["b"]) is int and type(out[0]["a"]) is float
     np.testing.assert_array_equal(out[1]["d"]["x"], [1.0, 1.0])
+    # Extra keys come after the env's own, partial ones included (DummyVecEnv's order).
+    out = split_infos(infos, 2, extra=(("TimeLimit.truncated", [False, True]),))
+    assert list(out[1]) == ["a", "d", "b", "TimeLimit.truncated"] and out[1]["TimeLimit.truncated"] is True
+    del infos["_b"], infos["b"]
+    assert list(split_infos(infos, 2, extra=(("e", [1, 2]),))[0]) == ["a", "d", "e"]
 
 
 def test_bad_seed_and_options_are_refused():

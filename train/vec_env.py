@@ -13,7 +13,7 @@ Two layers:
   is in ``info["final_obs"]`` (rows valid where ``info["_final_obs"]``); unlike
   Gymnasium's ``SAME_STEP`` convention the other info rows stay those of the finished
   step (what SB3 puts in the info), and the reset rows' infos are in
-  ``last_reset_infos`` (rows ``last_reset_rows``).
+  ``last_reset_infos`` (rows ``last_reset_rows``; built on access from ``last_reset_buf``).
 * ``TunnelFlightSB3VecEnv``: an SB3 ``VecEnv`` over such a (possibly shielded) vector
   env with exactly what ``DummyVecEnv([Monitor(gym.make(...)) ...])`` returns for the
   same seeds: float32 rewards, ``dones = terminated | truncated``, one info dict per
@@ -59,7 +59,12 @@ class SameStepTunnelFlightVectorEnv(TunnelFlightVectorEnv):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.last_reset_rows = np.zeros(0, dtype=np.int64)
-        self.last_reset_infos: dict[str, Any] = {}
+        self.last_reset_buf: np.ndarray | None = None  # info rows of the rows reset last step
+
+    @property
+    def last_reset_infos(self) -> dict[str, Any]:
+        """Vector info (no masks) of the sub-envs reset in the last step, rows ``last_reset_rows``."""
+        return {} if self.last_reset_buf is None else reset_infos_of(self, self.last_reset_buf)
 
     def step(self, actions):
         obs, rewards, terminated, truncated, infos = super().step(actions)
@@ -67,7 +72,7 @@ class SameStepTunnelFlightVectorEnv(TunnelFlightVectorEnv):
         rows = np.flatnonzero(done)
         self.last_reset_rows = rows
         if rows.size == 0:
-            self.last_reset_infos = {}
+            self.last_reset_buf = None
             return obs, rewards, terminated, truncated, infos
         infos["final_obs"] = obs.copy()
         infos["_final_obs"] = done
@@ -81,8 +86,13 @@ class SameStepTunnelFlightVectorEnv(TunnelFlightVectorEnv):
                         np.empty((rows.size, dyn.INFO_SIZE)))
         dyn.observe_batch(self._states[rows], self._params, self._refps[rows], r_obs, r_buf)
         obs[rows] = r_obs
-        self.last_reset_infos = _strip_masks(self._make_infos(r_buf))
+        self.last_reset_buf = r_buf
         return obs, rewards, terminated, truncated, infos
+
+
+def reset_infos_of(env: TunnelFlightVectorEnv, buf: np.ndarray) -> dict[str, Any]:
+    """The vector info (masks dropped) of info rows ``buf`` just after a reset."""
+    return _strip_masks(env._make_infos(buf))
 
 
 def _strip_masks(infos: dict) -> dict:
@@ -133,15 +143,25 @@ def _item(v, i: int):
     return v[i].item() if isinstance(v, np.ndarray) and v.ndim == 1 else v[i]
 
 
-def split_infos(infos: dict, n: int) -> list[dict]:
+def split_infos(infos: dict, n: int, extra: Sequence[tuple[str, list]] = ()) -> list[dict]:
     """Gymnasium vector info -> one dict per sub-env (what a single env would return):
-    a key whose ``_key`` mask is False for a sub-env is absent from that sub-env's dict."""
+    a key whose ``_key`` mask is False for a sub-env is absent from that sub-env's dict.
+
+    :param extra: (key, per-sub-env values) added after the env's keys.
+    """
     keys, cols, partial = _columns(infos, n, {})
+    if not partial:  # the usual case: every key for every sub-env, one zip for all
+        keys += [k for k, _ in extra]
+        cols += [col for _, col in extra]
     out = [dict(zip(keys, row, strict=True)) for row in zip(*cols, strict=True)] if keys \
         else [{} for _ in range(n)]
-    for k, mask, v in partial:
-        for i in np.flatnonzero(mask):
-            out[i][k] = _item(v, i)
+    if partial:
+        for k, mask, v in partial:
+            for i in np.flatnonzero(mask):
+                out[i][k] = _item(v, i)
+        for k, col in extra:
+            for i in range(n):
+                out[i][k] = col[i]
     return out
 
 
@@ -175,6 +195,26 @@ class TunnelFlightSB3VecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._shielded = _is_shielded(venv)
 
+    @property
+    def reset_infos(self) -> list[dict]:
+        """Per-sub-env info of its last reset, as DummyVecEnv keeps it. Autoreset infos are
+        built here, on access, not every step (PPO never reads them)."""
+        if self._pending_reset:
+            groups: dict[int, tuple[np.ndarray, list[tuple[int, int]]]] = {}
+            for i, (buf, j) in self._pending_reset.items():
+                groups.setdefault(id(buf), (buf, []))[1].append((i, j))
+            for buf, pairs in groups.values():
+                infos = split_infos(reset_infos_of(self._base, buf), buf.shape[0])
+                for i, j in pairs:
+                    self._reset_infos[i] = infos[j]
+            self._pending_reset = {}
+        return self._reset_infos
+
+    @reset_infos.setter
+    def reset_infos(self, value: list[dict]) -> None:
+        self._reset_infos = value
+        self._pending_reset: dict[int, tuple[np.ndarray, int]] = {}  # env -> (info rows, row)
+
     # -- the VecEnv protocol --------------------------------------------------------------
     def reset(self):
         seeds = self._seeds
@@ -204,16 +244,12 @@ class TunnelFlightSB3VecEnv(VecEnv):
         dones = terminated | truncated
         self._ep_return += rewards
         self._ep_length += 1
-        per_env = split_infos(infos, self.num_envs)
         timeouts = (truncated & ~terminated).tolist()
-        for i, info in enumerate(per_env):
-            info["TimeLimit.truncated"] = timeouts[i]
+        per_env = split_infos(infos, self.num_envs, extra=(("TimeLimit.truncated", timeouts),))
         ended = np.flatnonzero(dones)
         if ended.size:
             t = round(time.time() - self._t_start, 6)
             final_obs = infos["final_obs"]
-            reset_rows = self._base.last_reset_rows.tolist()
-            reset_infos = split_infos(self._base.last_reset_infos, len(reset_rows))
             for i in ended.tolist():
                 info = per_env[i]
                 ep = {"r": round(float(self._ep_return[i]), 6), "l": int(self._ep_length[i]), "t": t}
@@ -226,8 +262,9 @@ class TunnelFlightSB3VecEnv(VecEnv):
                 info["terminal_observation"] = final_obs[i]
                 self._ep_return[i] = 0.0
                 self._ep_length[i] = 0
-            for j, i in enumerate(reset_rows):
-                self.reset_infos[i] = reset_infos[j]
+            buf = self._base.last_reset_buf
+            for j, i in enumerate(self._base.last_reset_rows.tolist()):
+                self._pending_reset[i] = (buf, j)
         return (np.array(obs, dtype=np.float32, copy=True), rewards.astype(np.float32),
                 dones, per_env)
 
