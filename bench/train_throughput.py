@@ -1,9 +1,30 @@
-"""PPO training throughput on TunnelFlight-v0 against Pendulum-v1, and the shield's cost.
+"""PPO training throughput: the old and new default training paths, the shield's share,
+PPO on TunnelFlight-v0 against Pendulum-v1, and the shield's cost per step.
 
-    python bench/train_throughput.py                       # defaults below
-    python bench/train_throughput.py --steps 8192 --repeats 5 --task proximity
+    python bench/train_throughput.py                        # paths + shield-vs-zero-cost
+    python bench/train_throughput.py --rounds 7 --chunk 16384 --task proximity
+    python bench/train_throughput.py --pendulum --steps 8192 --repeats 5 --shield-cost
 
-Part 1: PPO (the same hyperparameters, ``train.config.TrainConfig`` defaults: 8 envs,
+Default part (``--rounds``): PPO models built once (VecNormalize, warmed up one rollout),
+then ``--rounds`` rounds in which each model learns ``--chunk`` more env steps, the
+models interleaved in every round so that the load of this shared machine hits all
+alike. Reported per model: median steps/s (wall and per CPU second of this process)
+and the median over rounds of paired ratios. Models:
+
+* ``old default``: ``TrainConfig(vec_env="dummy", n_envs=8, n_steps=256, batch_size=256)``,
+  the pre-native training path (FreshInfoDummyVecEnv of single envs);
+* ``new default``: ``TrainConfig()`` (the native vector env through
+  ``train.vec_env.TunnelFlightSB3VecEnv``, the current n_envs / n_steps / batch_size);
+* ``new default + shield``: the same with ``shield="train"`` (``CBFShieldVector``);
+* ``zero-cost``: the same PPO configuration on ``ZeroCostVecEnv`` (same observation and
+  action shapes and n_envs, no simulation): PPO's own ceiling. Target: the shielded
+  model at >= 0.8 of it;
+* ``new shape, dummy`` and ``new shape, dummy + shield``: the new default's
+  hyperparameters on the old path (``vec_env="dummy"``, single envs, per-env
+  ``CBFShield``), which separates what the rollout shape buys from what the native env
+  and the batched shield buy.
+
+``--pendulum`` (Part 1): PPO (the same hyperparameters, ``train.config.TrainConfig`` defaults: 8 envs,
 n_steps 256, batch 256, 10 epochs, MLP 64x64, VecNormalize) learns ``--steps`` env steps
 on each env, alternating Pendulum / TunnelFlight ``--repeats`` times in the same
 process; reported: median steps/s of each and the ratio (target >= 0.8). The vec env is
@@ -14,7 +35,7 @@ same with less noise from a shared machine: four models built once (each env on 
 env), then N rounds of 2048-step ``learn`` chunks, the four interleaved in each round;
 reported: CPU us per env-step (median, minimum) and the paired per-round saving.
 
-Part 2: the CBF shield's cost per step, timed on observations recorded from a rollout
+``--shield-cost`` (Part 2): the CBF shield's cost per step, timed on observations recorded from a rollout
 of a random policy (shielded, so the states are those the shield really meets, wind at
 its bound): ``ShieldCore.filter`` alone, over all steps and split into steps where it
 intervenes (QP solved) and where it does not, and the batched filter over ``--batch``
@@ -28,6 +49,119 @@ import statistics
 import time
 
 import numpy as np
+
+
+def zero_cost_vec_env_class():
+    """``ZeroCostVecEnv``: an SB3 VecEnv that does no work (defined lazily: SB3 import)."""
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+    class ZeroCostVecEnv(VecEnv):
+        """Fixed observations, zero rewards, no episode ends, empty infos."""
+
+        def __init__(self, n_envs: int, obs_dim: int, act_dim: int):
+            self.render_mode = None
+            super().__init__(n_envs, spaces.Box(-1.0, 1.0, (obs_dim,), np.float32),
+                             spaces.Box(-1.0, 1.0, (act_dim,), np.float32))
+            self._obs = np.random.default_rng(0).uniform(-1, 1, (n_envs, obs_dim)).astype(np.float32)
+            self._rew = np.zeros(n_envs, np.float32)
+            self._done = np.zeros(n_envs, bool)
+
+        def reset(self):
+            return self._obs.copy()
+
+        def step_async(self, actions):
+            pass
+
+        def step_wait(self):
+            return self._obs.copy(), self._rew.copy(), self._done.copy(), [{} for _ in range(self.num_envs)]
+
+        def close(self):
+            pass
+
+        def get_attr(self, attr_name, indices=None):
+            if attr_name == "render_mode":
+                return [None] * self.num_envs
+            raise AttributeError(attr_name)
+
+        def set_attr(self, attr_name, value, indices=None):
+            raise NotImplementedError
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            raise NotImplementedError
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * self.num_envs
+
+    return ZeroCostVecEnv
+
+
+def build_model(cfg, venv):
+    """PPO of ``cfg``'s hyperparameters on ``venv`` (VecNormalize), warmed up one rollout."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    model = PPO("MlpPolicy", VecNormalize(venv, gamma=cfg.gamma), n_steps=cfg.n_steps,
+                batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, learning_rate=cfg.learning_rate,
+                gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+                policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=cfg.seed, verbose=0)
+    model.learn(cfg.n_steps * cfg.n_envs)  # numba compile, torch init, first rollout
+    return model
+
+
+def interleaved(models: dict, chunk: int, rounds: int) -> dict[str, list[tuple[float, float]]]:
+    """(wall, CPU) steps/s of every model per round, the models interleaved each round."""
+    rates: dict[str, list[tuple[float, float]]] = {k: [] for k in models}
+    for r in range(rounds):
+        for name, model in models.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            model.learn(chunk, reset_num_timesteps=False)
+            rates[name].append((chunk / (time.perf_counter() - t0), chunk / (time.process_time() - c0)))
+        print(f"round {r}: " + ", ".join(f"{k} {v[-1][0]:.0f}/s" for k, v in rates.items()), flush=True)
+    return rates
+
+
+def paths_and_shield(task: str, chunk: int, rounds: int) -> None:
+    """The default part (module docstring)."""
+    import torch
+
+    from train.config import TrainConfig
+    from train.envs import make_vec_env
+
+    torch.set_num_threads(1)
+    old = TrainConfig(task=task, vec_env="dummy", n_envs=8, n_steps=256, batch_size=256, progress_bar=False)
+    new = TrainConfig(task=task, progress_bar=False)
+    shielded = new.replace(shield="train")
+    probe = make_vec_env(new, training=True)
+    shape = (new.n_envs, probe.observation_space.shape[0], probe.action_space.shape[0])
+    probe.close()
+    print(f"task {task}; old: {old.vec_env} {old.n_envs} envs x {old.n_steps} steps, batch "
+          f"{old.batch_size}; new: {new.resolved_vec_env} {new.n_envs} envs x {new.n_steps} steps, "
+          f"batch {new.batch_size}; {new.n_epochs} epochs, MLP {new.net_arch}; chunk {chunk} steps", flush=True)
+    models = {
+        "old default": build_model(old, make_vec_env(old, training=True)),
+        "new default": build_model(new, make_vec_env(new, training=True)),
+        "new default + shield": build_model(shielded, make_vec_env(shielded, training=True)),
+        "zero-cost": build_model(new, zero_cost_vec_env_class()(*shape)),
+        "new shape, dummy": build_model(new.replace(vec_env="dummy"),
+                                        make_vec_env(new.replace(vec_env="dummy"), training=True)),
+        "new shape, dummy + shield": build_model(
+            shielded.replace(vec_env="dummy"), make_vec_env(shielded.replace(vec_env="dummy"), training=True)),
+    }
+    rates = interleaved(models, chunk, rounds)
+    for i, clock in enumerate(("wall", "CPU")):
+        med = {k: statistics.median(x[i] for x in v) for k, v in rates.items()}
+        print(f"median steps/s ({clock}): " + ", ".join(f"{k} {v:.0f}" for k, v in med.items()))
+
+        def paired(a: str, b: str, clock_i: int = i) -> float:
+            return statistics.median(x[clock_i] / y[clock_i] for x, y in zip(rates[a], rates[b], strict=True))
+
+        print(f"  ({clock}) new / old default: {paired('new default', 'old default'):.2f}x; "
+              f"new default / zero-cost: {paired('new default', 'zero-cost'):.2f}; "
+              f"shielded / zero-cost: {paired('new default + shield', 'zero-cost'):.2f} (target >= 0.8); "
+              f"shielded / unshielded: {paired('new default + shield', 'new default'):.2f}; "
+              f"native / dummy at the new shape: {paired('new default', 'new shape, dummy'):.2f}x, "
+              f"with the shield {paired('new default + shield', 'new shape, dummy + shield'):.2f}x")
 
 
 def ppo_rate(env_id: str, steps: int, seed: int, env_kwargs: dict,
@@ -164,22 +298,29 @@ def shield_cost(task: str, n_steps: int, seed: int, wind_std: float, batch: int,
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=8192, help="PPO env steps timed per repeat")
+    p.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the default part (0: skip)")
+    p.add_argument("--chunk", type=int, default=16384, help="env steps each model learns per round")
+    p.add_argument("--pendulum", action="store_true", help="also Part 1: Pendulum-v1 against TunnelFlight-v0")
+    p.add_argument("--shield-cost", action="store_true", help="also Part 2: the shield's cost per step")
+    p.add_argument("--steps", type=int, default=8192, help="Part 1: PPO env steps timed per repeat")
     p.add_argument("--repeats", type=int, default=3, help="alternating repeats (median reported)")
     p.add_argument("--task", default="bounding", help="TunnelFlight task for the PPO part")
     p.add_argument("--shield-steps", type=int, default=3000, help="recorded steps for the shield timing")
     p.add_argument("--batch", type=int, default=8, help="sub-envs per batched shield call")
-    p.add_argument("--skip-ppo", action="store_true")
+    p.add_argument("--skip-ppo", action="store_true", help="Part 1 without its PPO timing")
     p.add_argument("--also-plain-dummy", action="store_true",
                    help="also time both envs on SB3's plain DummyVecEnv (the pre-change pipeline)")
     p.add_argument("--ab-rounds", type=int, default=0,
                    help="rounds of the interleaved plain-DummyVecEnv comparison (0: skip)")
     args = p.parse_args(argv)
 
+    if args.rounds:
+        paths_and_shield(args.task, args.chunk, args.rounds)
+
     if args.ab_rounds:
         ab_rounds(args.ab_rounds, args.task)
 
-    if not args.skip_ppo:
+    if args.pendulum and not args.skip_ppo:
         pipelines = [("", False)] + ([("plain DummyVecEnv: ", True)] if args.also_plain_dummy else [])
         rates = {lab: {"Pendulum-v1": [], "TunnelFlight-v0": []} for lab, _ in pipelines}
         for r in range(args.repeats):
@@ -201,7 +342,7 @@ def main(argv: list[str] | None = None) -> None:
                       f"{med['TunnelFlight-v0'] / med['Pendulum-v1']:.3f}, median of paired ratios "
                       f"{statistics.median(ratios):.3f} (target >= 0.8)")
 
-    for task in ("bounding", "proximity"):
+    for task in ("bounding", "proximity") if args.shield_cost else ():
         res = shield_cost(task, args.shield_steps, 0, 50.0, args.batch)
         print("shield cost per step:", ", ".join(
             f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in res.items()))
