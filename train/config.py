@@ -53,11 +53,11 @@ class TrainConfig:
     """seed of the policy, the training envs (seed + i) and the evaluation env (seed + 10_000)"""
     vec_env: str = "auto"
     """training vec env: native (batched TunnelFlight, one numba call per step), dummy (SB3 DummyVecEnv of single envs), auto (native for TunnelFlight-v0, else dummy)"""
-    n_envs: int = 8
+    n_envs: int = 32
     """parallel environments (sub-envs of the training vec env), 1..256"""
-    n_steps: int = 256
+    n_steps: int = 64
     """PPO rollout length per env (n_steps * n_envs must be divisible by batch_size)"""
-    batch_size: int = 256
+    batch_size: int = 512
     """PPO minibatch size"""
     n_epochs: int = 10
     """PPO epochs per rollout"""

@@ -6,12 +6,12 @@
 TunnelFlight-v0:
   env_wrapper:
     - tunnel_env.shield.CBFShield
-  n_envs: 8
+  n_envs: 32
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   normalize: true
-  n_steps: 256
-  batch_size: 256
+  n_steps: 64
+  batch_size: 512
   n_epochs: 10
   learning_rate: !!float 3e-4
   gamma: 0.99
