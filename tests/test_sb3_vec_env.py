@@ -33,7 +33,8 @@ def _dummy(n: int, kw: dict, shield: bool, penalty: float) -> DummyVecEnv:
 def _assert_same(x, y, where: str) -> None:
     if isinstance(x, dict):
         assert isinstance(y, dict), where
-        assert list(x) == list(y), f"{where}: keys {list(x)} != {list(y)}"
+        # dict equality, as SB3 code reads infos by key (the order is not part of the API)
+        assert set(x) == set(y), f"{where}: keys {list(x)} != {list(y)}"
         for k in x:
             if k == "t":  # Monitor's wall-clock time since it was built
                 continue
