@@ -121,8 +121,8 @@ def interleaved(models: dict, chunk: int, rounds: int) -> dict[str, list[tuple[f
     return rates
 
 
-def paths_and_shield(task: str, chunk: int, rounds: int) -> None:
-    """The default part (module docstring)."""
+def paths_and_shield(task: str, chunk: int, rounds: int, new_batch_size: int | None = None) -> None:
+    """The default part (module docstring); ``new_batch_size`` overrides the new default's."""
     import torch
 
     from train.config import TrainConfig
@@ -131,6 +131,8 @@ def paths_and_shield(task: str, chunk: int, rounds: int) -> None:
     torch.set_num_threads(1)
     old = TrainConfig(task=task, vec_env="dummy", n_envs=8, n_steps=256, batch_size=256, progress_bar=False)
     new = TrainConfig(task=task, progress_bar=False)
+    if new_batch_size is not None:
+        new = new.replace(batch_size=new_batch_size)
     shielded = new.replace(shield="train")
     probe = make_vec_env(new, training=True)
     shape = (new.n_envs, probe.observation_space.shape[0], probe.action_space.shape[0])
@@ -300,6 +302,8 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the default part (0: skip)")
     p.add_argument("--chunk", type=int, default=16384, help="env steps each model learns per round")
+    p.add_argument("--new-batch-size", type=int, default=None,
+                   help="minibatch size of the 'new' models (default: TrainConfig's)")
     p.add_argument("--pendulum", action="store_true", help="also Part 1: Pendulum-v1 against TunnelFlight-v0")
     p.add_argument("--shield-cost", action="store_true", help="also Part 2: the shield's cost per step")
     p.add_argument("--steps", type=int, default=8192, help="Part 1: PPO env steps timed per repeat")
@@ -315,7 +319,7 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
 
     if args.rounds:
-        paths_and_shield(args.task, args.chunk, args.rounds)
+        paths_and_shield(args.task, args.chunk, args.rounds, args.new_batch_size)
 
     if args.ab_rounds:
         ab_rounds(args.ab_rounds, args.task)

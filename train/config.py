@@ -61,7 +61,7 @@ class TrainConfig:
     """PPO minibatch size"""
     n_epochs: int = 10
     """PPO epochs per rollout"""
-    learning_rate: float = 3e-4
+    learning_rate: float = 6e-4
     """Adam step size, (0, 1)"""
     gamma: float = 0.99
     """discount factor, (0, 1]"""

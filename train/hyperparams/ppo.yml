@@ -13,7 +13,7 @@ TunnelFlight-v0:
   n_steps: 64
   batch_size: 512
   n_epochs: 10
-  learning_rate: !!float 3e-4
+  learning_rate: !!float 6e-4
   gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
