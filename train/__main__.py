@@ -6,6 +6,7 @@
     python -m train --run-dir runs/bounding_none --resume --total-timesteps 500000  # extend
     python -m train --list-policies                                  # the shipped policies
     python -m train --print-hyperparams ppo                          # rl-zoo3 --conf-file path
+    python -m train --seeds 0-4 --workers 2 --task bounding --run-dir runs/bounding  # sweep
 
 Every ``TrainConfig`` field is an option (``--help`` lists them with their docs).
 """
@@ -40,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the path of the shipped rl-zoo3 hyperparameter file NAME "
                              "(ppo, ppo_shield) and exit, e.g. for --conf-file")
     add_config_arguments(parser)
+    from train.sweep import add_sweep_arguments
+
+    add_sweep_arguments(parser)
     return parser
 
 
@@ -89,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     from train.trainer import start_or_resume
 
     try:
+        if any(getattr(args, a) is not None for a in ("seeds", "workers", "backend", "address")):
+            from train.sweep import sweep_main
+
+            return sweep_main(args, config_from_args(args))
         if args.resume:
             overrides = {
                 f.name: getattr(args, f.name)

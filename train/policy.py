@@ -108,7 +108,7 @@ def load_policy(run_dir: str | os.PathLike, checkpoint: str | None = None, devic
     return TrainedPolicy(model, vecnorm, cfg)
 
 
-def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu"):
+def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu", algo_class=None):
     """(PPO model, VecNormalize or None, meta) from a folder holding meta.json + files.
 
     Nothing is unpickled but tensors (``torch.load(weights_only=True)``): the spaces
@@ -116,6 +116,8 @@ def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu"):
     of the model zip is replaced (``train.sb3_files``).
 
     :param env: optional env (or VecEnv) whose spaces are used when meta.json has none.
+    :param algo_class: the SB3 class to load with (``train.trainer.algo_class``); None: PPO,
+        enough to predict with any run (a PPO-Lagrangian zip loads as PPO without its multiplier).
     """
     from stable_baselines3 import PPO
 
@@ -132,7 +134,7 @@ def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu"):
             f"version); if you trust this folder, convert it once: python -m train.convert "
             f"{folder} --trust-pickle")
     try:
-        model = load_model(blobs[rd.MODEL], PPO, *spaces, device=device, where=str(folder / rd.MODEL))
+        model = load_model(blobs[rd.MODEL], algo_class or PPO, *spaces, device=device, where=str(folder / rd.MODEL))
     except UnsafeModelError as err:
         raise rd.CheckpointError(str(err)) from None
     except Exception as err:  # zip/torch errors vary; say which file and why

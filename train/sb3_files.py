@@ -64,12 +64,18 @@ def pickled_entries(data: dict[str, Any]) -> list[str]:
     return sorted(k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v)
 
 
+# this package's own policy classes (PPO-Lagrangian's cost critic), imported like SB3's
+_OWN_POLICY_MODULES = ("train.ppo_lag",)
+
+
 def _policy_class(entry: dict, where: str):
     from stable_baselines3.common.policies import BasePolicy
 
     module = entry.get("__module__", "")
     names = {m.group(1) for v in entry.values() if isinstance(v, str) and (m := _QUALNAME.match(v))}
-    if not (isinstance(module, str) and (module == "stable_baselines3" or module.startswith("stable_baselines3."))):
+    trusted = module in _OWN_POLICY_MODULES or (
+        isinstance(module, str) and (module == "stable_baselines3" or module.startswith("stable_baselines3.")))
+    if not trusted:
         raise UnsafeModelError(f"{where}: policy_class comes from module {module!r}, not from "
                                "stable_baselines3; loading it means unpickling it (trust_pickle)")
     if len(names) != 1:
