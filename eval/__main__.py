@@ -188,7 +188,7 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
         hover_grid_m=QUICK_HOVER_GRID_M if quick else protocols.DEFAULT_HOVER_GRID_M,
         out=args.out if (args.out is not None or quick) else Path("results"),
         figures=not args.no_figures and not (quick and args.out is None),
-        learned=not args.no_learned and not quick and args.controllers is None,
+        learned=not args.no_learned and args.controllers is None,
     )
     if args.controllers is not None:
         cfg.controllers = _csv("--controllers", args.controllers, "naive_mpc,mpc_cbf")
@@ -222,7 +222,8 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
     cfg.hover_bound_m, cfg.hover_growth_ratio = args.hover_bound, args.hover_growth_ratio
     cfg.hover_growth_slack_m, cfg.hover_tols_m = args.hover_growth_slack, args.hover_tols
     cfg.backend, cfg.workers, cfg.address = args.backend, args.workers, args.address
-    cfg.progress = not args.no_progress
+    # a progress bar only on a terminal: piped, it would share its line with the table
+    cfg.progress = not args.no_progress and sys.stderr.isatty()
     cfg.trust_pickle = args.trust_pickle
     return cfg
 
@@ -289,6 +290,7 @@ def evaluate(cfg: EvalConfig) -> dict:
                                      growth_slack_m=cfg.hover_growth_slack_m)
     # Long jobs first: Case II searches run many episodes, so start them early.
     order = sorted(range(len(jobs)), key=lambda i: jobs[i].case != "case2")
+    _warm_kernels()
     t0 = time.perf_counter()
     done = run_jobs([jobs[i] for i in order], cfg.backend, cfg.workers, cfg.address, cfg.progress)
     results: list = [None] * len(jobs)
@@ -328,7 +330,8 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     header = (f"<!-- {command} ; {res['n_jobs']} jobs, {res['wall_s']:.1f} s wall, "
               f"backend {cfg.backend} -->\n")
     legend = (
-        "\nCells: mean ± half-width of the 95 % confidence interval over seeds (Student t); "
+        "\nCells: mean ± half-width of the 95 % confidence interval over seeds (Student t; "
+        f"the mean alone under {tables.MIN_SEEDS_FOR_CI} seeds); "
         "`yes k/n`: k of n seeds. Case I: T_e against the raw reference and against the "
         "reference projected into the moving sphere. Case II: minimum safe hover distance, as "
         "the commanded centre distance (z, H − z, y: the paper's quantity) and as the envelope "
@@ -393,6 +396,25 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     return out
 
 
+def _warm_kernels() -> None:
+    """Load (first use: compile and cache) the simulator and shield kernels once, before the
+    workers start, so that they load the cache instead of each compiling; say so on stderr."""
+    import gymnasium as gym
+
+    import tunnel_env  # noqa: F401
+    from tunnel_env.shield import CBFShield
+
+    print("python -m eval: loading the compiled kernels (the first run compiles them, up to "
+          "a minute)...", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    for task in ("bounding", "proximity"):
+        env = CBFShield(gym.make("TunnelFlight-v0", task=task))
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+        env.close()
+    print(f"python -m eval: kernels ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+
+
 def _fail(message: str) -> None:
     """One line on stderr, exit status 2, no traceback."""
     print(f"python -m eval: error: {' '.join(message.split())}", file=sys.stderr)
@@ -419,6 +441,9 @@ def main(argv: list[str] | None = None) -> int:
         _fail(str(err.args[0]) if isinstance(err, KeyError) else str(err))
     res = evaluate(cfg)
     print(res["table"])
+    if min(cfg.seeds, cfg.hover_seeds) < tables.MIN_SEEDS_FOR_CI:
+        print(f"(intervals shown only over {tables.MIN_SEEDS_FOR_CI} or more seeds: this run has "
+              f"{cfg.seeds} for Cases I/III and {cfg.hover_seeds} for Case II; --seeds N for more)")
     if res["sensitivity_table"]:
         print("\nCase II sensitivity (commanded centre distance, m):\n" + res["sensitivity_table"])
     for note in res["skipped"]:

@@ -142,11 +142,16 @@ def _fmt_end(cell: dict) -> str:
     return "; ".join(parts)
 
 
+# Fewer seeds than this: the mean alone (a Student-t half-width over 2 seeds is 12.7
+# standard errors and would mislead more than inform).
+MIN_SEEDS_FOR_CI = 5
+
+
 def _fmt_num(cell: dict, digits: int) -> str:
     if cell["n"] == 0 or not math.isfinite(cell["mean"]):
         return "n/a"
     text = f"{cell['mean']:.{digits}f}"
-    if math.isfinite(cell["ci95"]):
+    if math.isfinite(cell["ci95"]) and cell["n"] >= MIN_SEEDS_FOR_CI:
         text += f" ± {cell['ci95']:.{digits}f}"
     if cell.get("n_total", cell["n"]) != cell["n"]:
         text += f" ({cell['n']}/{cell['n_total']})"
