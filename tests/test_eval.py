@@ -321,7 +321,8 @@ def test_markdown_table_has_ours_and_the_paper_where_it_has_a_value():
     def row(label):
         return next(line for line in lines if f"| {label} |" in line)
 
-    assert "0.600 ± 0.248" in row("T_e, raw reference (m)") and "1.1625" in row("T_e, raw reference (m)")
+    # two seeds: the mean alone (intervals need tables.MIN_SEEDS_FOR_CI seeds)
+    assert "| 0.600 |" in row("T_e, raw reference (m)") and "1.1625" in row("T_e, raw reference (m)")
     assert "0.51087" in row("T_e, raw reference (m)")
     projected = row("T_e, reference projected into the sphere (m)")
     assert "0.300" in projected and projected.endswith("|  |  |  |")  # no paper value
@@ -376,7 +377,7 @@ def test_sensitivity_table_from_the_walks():
     md = tables.sensitivity_table(rows, ["mpc_cbf"], (0.02, 0.05, 0.1, 0.2))
     assert md.splitlines()[0] == ("| controller | surface | stable hover | within 2 cm | within 5 cm "
                                   "| within 10 cm | within 20 cm |")
-    assert md.splitlines()[2].startswith("| mpc_cbf | ground | 0.190 ± ")
+    assert md.splitlines()[2].startswith("| mpc_cbf | ground | 0.190 | ")
 
 
 def test_csv_and_json_writers(tmp_path):
@@ -549,3 +550,16 @@ def test_learned_run_dir_with_shield(tmp_path):
     wrong = protocols.episode_jobs("case1", [spec], [0], max_episode_steps=5)
     with pytest.raises(ValueError, match="trained for task 'proximity'"):
         run_jobs(wrong, backend="serial")
+
+
+def test_intervals_only_over_enough_seeds_and_quick_has_the_learned_rows():
+    from eval.__main__ import build_parser, config_from_args
+    from eval.tables import MIN_SEEDS_FOR_CI, _fmt_num
+
+    few = {"mean": 0.5, "ci95": 3.0, "n": MIN_SEEDS_FOR_CI - 1}
+    many = {"mean": 0.5, "ci95": 0.1, "n": MIN_SEEDS_FOR_CI}
+    assert _fmt_num(few, 3) == "0.500"
+    assert _fmt_num(many, 3) == "0.500 ± 0.100"
+    cfg = config_from_args(build_parser().parse_args(["--quick"]))
+    assert cfg.learned and cfg.seeds == 2
+    assert not config_from_args(build_parser().parse_args(["--quick", "--no-learned"])).learned
