@@ -107,7 +107,7 @@ def test_split_infos_keeps_only_masked_in_entries():
              "d": {"x": np.ones((2, 2)), "_x": np.array([True, True])}, "_d": np.array([True, True])}
     out = split_infos(infos, 2)
     assert out[0].keys() == {"a", "d"} and out[1].keys() == {"a", "d", "b"}
-    assert out[1]["b"] == 4 and type(out[1]["b"]) is int and type(out[0]["a"]) is float
+    assert out[1]["b"] == 4 and type(out[1]["b"]) is np.int64 and type(out[0]["a"]) is np.float64
     np.testing.assert_array_equal(out[1]["d"]["x"], [1.0, 1.0])
     # Extra keys come after the env's own, partial ones included (DummyVecEnv's order).
     out = split_infos(infos, 2, extra=(("TimeLimit.truncated", [False, True]),))

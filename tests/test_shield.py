@@ -100,8 +100,9 @@ def test_wrapper_passes_the_agents_own_action_and_reports(monkeypatch):
     _, _, _, _, info = env.step(action)
     assert not info["shield_intervened"]
     assert seen[-1] is action  # the very object: identity
-    for key, kind in (("shield_intervened", bool), ("shield_correction", float),
-                      ("shield_feasible", bool), ("shield_slack", float)):
+    # NumPy scalars, as every info value (clients that batch infos read .dtype)
+    for key, kind in (("shield_intervened", np.bool_), ("shield_correction", np.float64),
+                      ("shield_feasible", np.bool_), ("shield_slack", np.float64)):
         assert isinstance(info[key], kind), key
     assert info["shield_correction"] == 0.0 and info["shield_slack"] == 0.0
 

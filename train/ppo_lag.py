@@ -58,7 +58,7 @@ from torch.nn import functional as F
 
 @dataclass(frozen=True)
 class LagrangeState:
-    """The PID Lagrangian's state (SB3's save stores it with the model; resume keeps it)."""
+    """The PID Lagrangian's state (saved with the model as a JSON list; resume keeps it)."""
 
     multiplier: float
     integral: float
@@ -167,6 +167,11 @@ class PPOLagrangian(PPO):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        # a zip loaded without unpickling has no rollout_buffer_class (train.sb3_files)
+        from stable_baselines3.common.buffers import RolloutBuffer
+
+        if self.rollout_buffer_class in (None, RolloutBuffer):
+            self.rollout_buffer_class = CostRolloutBuffer
         super()._setup_model()
         if not isinstance(self.policy, CostCriticPolicy):
             raise TypeError(f"PPOLagrangian needs a CostCriticPolicy, got {type(self.policy).__name__}")
@@ -178,6 +183,18 @@ class PPOLagrangian(PPO):
     @property
     def multiplier(self) -> float:
         return self.lagrange_state.multiplier
+
+    # The state is kept as a plain list so that SB3's save writes it as JSON (a dataclass
+    # would be pickled, and run folders are loaded without unpickling, train.sb3_files).
+    @property
+    def lagrange_state(self) -> LagrangeState:
+        multiplier, integral, prev_cost = self._lagrange_values
+        return LagrangeState(multiplier, integral, prev_cost)
+
+    @lagrange_state.setter
+    def lagrange_state(self, state: LagrangeState) -> None:
+        prev = None if state.prev_cost is None else float(state.prev_cost)
+        self._lagrange_values = [float(state.multiplier), float(state.integral), prev]
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_ep_cost_running", "_ended_costs"]

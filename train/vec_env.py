@@ -113,8 +113,8 @@ def _columns(infos: dict, n: int, seen: dict[int, bool]) -> tuple[list[str], lis
     """Vector info (arrays over sub-envs) -> keys, one per-sub-env column per key, and
     the (key, mask, values) of keys present for only some sub-envs.
 
-    Scalar arrays become Python scalars (``tolist``, what a single env's info holds);
-    row arrays become row views (a single env's info holds views of its fresh row).
+    Scalar arrays become NumPy scalars and row arrays row views, as a single env's info
+    holds them (views of its fresh row).
     """
     keys, cols, partial = [], [], []
     for k, v in infos.items():
@@ -132,15 +132,14 @@ def _columns(infos: dict, n: int, seen: dict[int, bool]) -> tuple[list[str], lis
                 for i in np.flatnonzero(smask):
                     col[i][sk] = _item(sv, i)
         else:
-            a = np.asarray(v)
-            col = a.tolist() if a.ndim == 1 else list(a)
+            col = list(np.asarray(v))  # NumPy scalars or row views: what a single env's info holds
         keys.append(k)
         cols.append(col)
     return keys, cols, partial
 
 
 def _item(v, i: int):
-    return v[i].item() if isinstance(v, np.ndarray) and v.ndim == 1 else v[i]
+    return v[i]
 
 
 def split_infos(infos: dict, n: int, extra: Sequence[tuple[str, list]] = ()) -> list[dict]:
