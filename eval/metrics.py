@@ -28,6 +28,17 @@ def _as_2d(name: str, x, width: int | None = None) -> np.ndarray:
     return a
 
 
+def _points_and_centres(name: str, points, center_m, radius_m: float):
+    """(points (N, 3), centres (N, 3)) checked against each other and a radius > 0."""
+    p = _as_2d(name, points, 3)
+    c = _as_2d("center_m", center_m, 3)
+    if c.shape != p.shape:
+        raise ValueError(f"center_m shape {c.shape} must match {name} shape {p.shape}")
+    if not radius_m > 0:
+        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    return p, c
+
+
 def _as_1d(name: str, x) -> np.ndarray:
     a = np.asarray(x, dtype=float)
     if a.ndim != 1 or a.shape[0] == 0:
@@ -43,12 +54,7 @@ def sphere_excursion_m(pos_m, center_m, radius_m: float) -> np.ndarray:
     :param center_m: (N, 3) sphere centre at the same steps, m.
     :param radius_m: sphere radius, m, > 0.
     """
-    p = _as_2d("pos_m", pos_m, 3)
-    c = _as_2d("center_m", center_m, 3)
-    if c.shape != p.shape:
-        raise ValueError(f"center_m shape {c.shape} must match pos_m shape {p.shape}")
-    if not radius_m > 0:
-        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    p, c = _points_and_centres("pos_m", pos_m, center_m, radius_m)
     return np.linalg.norm(p - c, axis=1) - radius_m
 
 
@@ -94,12 +100,7 @@ def project_into_ball_m(points_m, center_m, radius_m: float) -> np.ndarray:
     :param center_m: (N, 3) ball centre at the same steps, m.
     :param radius_m: ball radius, m, > 0.
     """
-    p = _as_2d("points_m", points_m, 3)
-    c = _as_2d("center_m", center_m, 3)
-    if c.shape != p.shape:
-        raise ValueError(f"center_m shape {c.shape} must match points_m shape {p.shape}")
-    if not radius_m > 0:
-        raise ValueError(f"radius_m must be > 0, got {radius_m}")
+    p, c = _points_and_centres("points_m", points_m, center_m, radius_m)
     d = p - c
     n = np.linalg.norm(d, axis=1, keepdims=True)
     scale = np.minimum(1.0, radius_m / np.maximum(n, 1e-300))  # 1 inside, r/||d|| outside
