@@ -1,6 +1,6 @@
 """What to apply when a solve fails: never an unchecked action passed off as safe.
 
-Order (DESIGN §7): the previous plan shifted by one step, if it still satisfies the
+Order: the previous plan shifted by one step, if it still satisfies the
 safety rows at the current state; else a braking action toward the safe set.
 """
 

@@ -107,7 +107,7 @@ class MPCPolicy:
                               "max_slack": np.inf}
         if (info["ok"] and self.controller == "mpc_hc" and self.params.hc_slack_is_infeasible
                 and info["max_slack"] > self.params.row_tol):
-            # the paper's hard constraint cannot be met: an infeasible solve (DESIGN §7), as on
+            # the paper's hard constraint cannot be met: an infeasible solve, as on
             # the SLSQP path, not a least-violating plan (those ended in the walls, see
             # docs/controllers.md "MPC-HC in Case I")
             info = {**info, "ok": False, "status": f"infeasible (needs slack {info['max_slack']:.3g})"}

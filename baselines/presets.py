@@ -19,7 +19,7 @@ class MPCParams:
     """Weights and numerics of the MPC (cost g1 + g2 of paper §VI-A).
 
     :param horizon_steps: prediction horizon N (steps of control_dt_s), 1..200.
-        Paper: not given; 20 (2 s) by DESIGN §7.
+        Paper: not given; 20 (2 s, assumption).
     :param w_pos: W1 = w_pos I on position error, steps 0..N-1 (paper: 10).
     :param w_pos_terminal: Ws1 on the terminal position error (paper: 50).
     :param w_vel: W2 on velocity, steps 0..N-1 (paper: 2).
@@ -47,7 +47,7 @@ class MPCParams:
         itself. 20 damped iterations: the first value tried, see docs/controllers.md.
     :param hc_slack_is_infeasible: MPC-HC (QP path): a plan that needs slack beyond row_tol
         means the hard constraint cannot be met, i.e. an infeasible solve, which goes to
-        the fallback (DESIGN §7) as it does on the SLSQP path. False applies the
+        the fallback as it does on the SLSQP path. False applies the
         least-violating plan instead (the earlier behaviour; it ended in a wall on 20/20
         Case I seeds, docs/controllers.md). MPC-CBF always applies the least-violating plan
         (its rows are built to steer back from h < 0).

@@ -3,7 +3,7 @@
 Every function takes per-step arrays of one episode, indexed k = 0 .. N-1, where
 step k is the state *after* the k-th action (what the env returns from ``step``).
 
-Units and normalisation (DESIGN §9):
+Units and normalisation:
 
 - ``u`` is the applied command in SI units, the paper's ``u_k = [p̈, ψ̈]``: world
   acceleration of the centre in m/s² (x, y, z) and yaw acceleration in rad/s²

@@ -37,7 +37,7 @@ def test_ceiling_ratio_at_known_heights_in_centimetres():
         z_cm = 100 * z_m
         expected = 1.0 / (1.0 - (12.0 / (3.782 + z_cm)) ** 2 / 6.924)
         assert ceiling_effect_ratio(z_m, R) == pytest.approx(expected)
-    # DESIGN.md's checkpoints: about +3 % at 2R and +28 % at R/2.
+    # the fit's checkpoints (docs/model.md §4): about +3 % at 2R and +28 % at R/2.
     assert ceiling_effect_ratio(2 * R, R) == pytest.approx(1.03, abs=0.01)
     assert ceiling_effect_ratio(R / 2, R) == pytest.approx(1.28, abs=0.02)
 

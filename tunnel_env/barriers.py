@@ -74,7 +74,7 @@ class BarrierParams:
     :param disturbance_mps2: declared disturbance bound (m/s^2, norm) used by the
         robust rows. ``None`` means config.wind_max_mps2 + sidewall force / mass.
     :param robust: add the worst case of the disturbance bound to the rows (default
-        True, assumption: DESIGN §7 asks the default to account for the bound).
+        True, assumption: the default accounts for the declared bound).
     :param radius_margin_m: Case I, shrink the sphere radius by this much (>= 0).
     :param eps_m: smoothing length of the square root and of the centre direction
         (m, in (0, 0.1]; 1 mm, assumption).

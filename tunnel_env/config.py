@@ -1,8 +1,8 @@
 """Every physical, scenario and interface parameter of TunnelFlight, in one place.
 
 Each field has a unit in its name and a source in its comment: ``paper`` (Mundheda
-et al., Tables I-II or the section named), ``ref`` (a reference the paper cites, as
-DESIGN.md reports it) or ``assumption`` (our choice, listed in docs/model.md).
+et al., Tables I-II or the section named), ``ref`` (a reference the paper cites,
+listed in docs/model.md) or ``assumption`` (our choice, listed in docs/model.md).
 Derived quantities are properties, never stored twice.
 
 Construction validates every field and raises ``ValueError`` naming the field and
@@ -102,7 +102,7 @@ class TunnelFlightConfig:
     wind_time_constant_s: float = 1.0  # assumption: Ornstein-Uhlenbeck correlation time
 
     # ---- timing -----------------------------------------------------------------------
-    physics_dt_s: float = 0.005  # 200 Hz (DESIGN §2)
+    physics_dt_s: float = 0.005  # 200 Hz (assumption: 20 substeps per control step)
     control_dt_s: float = 0.1  # paper Table II t_s
     lookahead_steps: int = 20  # reference look-ahead in obs = default MPC horizon
 

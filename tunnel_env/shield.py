@@ -1,5 +1,5 @@
 """The CBF shield: the smallest change to any policy's action that satisfies the barrier
-conditions at the current state (DESIGN.md §8).
+conditions at the current state (docs/training.md).
 
     import gymnasium as gym, tunnel_env
     from tunnel_env.shield import CBFShield
