@@ -395,6 +395,7 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
     l0, v0, l1, v1 = s[S_SIDE], s[S_SIDE + 1], s[S_SIDE + 2], s[S_SIDE + 3]
     l2, v2, l3, v3 = s[S_SIDE + 4], s[S_SIDE + 5], s[S_SIDE + 6], s[S_SIDE + 7]
     time_s = s[S_TIME]
+    cpsi, spsi = math.cos(yaw_ref), math.sin(yaw_ref)
     # Effect-force sums over the substeps (world, N), the layout of info's forces block.
     f0 = f1 = f2 = f3 = f4 = f5 = f7 = f8 = f9 = f10 = f11 = f12 = f13 = f14 = 0.0
     collided = False
@@ -409,8 +410,9 @@ def _integrate(s, P_, key, step, ax_cmd, ay_cmd, az_cmd, yaw_acc_cmd, forces):
         if abs(yaw_rate_ref) > yrl:
             yaw_rate_ref = yrl if yaw_rate_ref > 0.0 else -yrl
             yaw_acc = 0.0
-        yaw_ref += yaw_rate_ref * dt
-        cpsi, spsi = math.cos(yaw_ref), math.sin(yaw_ref)
+        if yaw_rate_ref != 0.0:  # a held yaw reference keeps its cos/sin (no trig per substep)
+            yaw_ref += yaw_rate_ref * dt
+            cpsi, spsi = math.cos(yaw_ref), math.sin(yaw_ref)
         fxb = cpsi * ax_cmd + spsi * ay_cmd
         fyb = cpsi * ay_cmd - spsi * ax_cmd
         sc = il.tilt_scale(fxb, fyb, fz, tan_t, sin_t, cos_t)

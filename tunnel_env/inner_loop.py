@@ -139,15 +139,9 @@ def mix(t_coll, tau_x, tau_y, tau_z, d, km, tmax):
     p2 = base + ARM_SIGN_Y[2] * mx - ARM_SIGN_X[2] * my
     p3 = base + ARM_SIGN_Y[3] * mx - ARM_SIGN_X[3] * my
     # yaw share k_i mz must keep p_i + k_i mz in [0, tmax]; 0 always fits
-    lo = -1e300
-    hi = 1e300
-    for p, k in ((p0, SPIN_SIGN[0]), (p1, SPIN_SIGN[1]), (p2, SPIN_SIGN[2]), (p3, SPIN_SIGN[3])):
-        if k > 0.0:
-            lo = max(lo, -p)
-            hi = min(hi, tmax - p)
-        else:
-            lo = max(lo, p - tmax)
-            hi = min(hi, p)
+    # rotors 0, 2 spin +1 (share +mz), rotors 1, 3 spin -1 (share -mz): SPIN_SIGN
+    lo = max(-p0, -p2, p1 - tmax, p3 - tmax)
+    hi = min(tmax - p0, tmax - p2, p1, p3)
     mz = min(hi, max(lo, tau_z * (0.25 / km)))
     return (min(tmax, max(0.0, p0 + SPIN_SIGN[0] * mz)),
             min(tmax, max(0.0, p1 + SPIN_SIGN[1] * mz)),
