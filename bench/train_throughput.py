@@ -85,10 +85,10 @@ def zero_cost_vec_env_class():
             raise AttributeError(attr_name)
 
         def set_attr(self, attr_name, value, indices=None):
-            raise NotImplementedError
+            raise NotImplementedError(f"the zero-cost VecEnv has no attribute {attr_name!r} to set")
 
         def env_method(self, method_name, *args, indices=None, **kwargs):
-            raise NotImplementedError
+            raise NotImplementedError(f"the zero-cost VecEnv has no sub-env method {method_name!r}")
 
         def env_is_wrapped(self, wrapper_class, indices=None):
             return [False] * self.num_envs
