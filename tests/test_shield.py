@@ -252,3 +252,18 @@ def test_ceiling_hover_shield_holds_against_a_full_upward_push(clearance):
             assert not info["collision"], (clearance, seed, info["min_clearance_m"])
             if terminated or truncated:
                 break
+
+
+def test_huge_finite_actions_are_clipped_not_cast_to_inf():
+    """A finite 1e300 (single) or 1e39 (vector, beyond float32) is an action the env clips:
+    the shield passes it on and reports the clipped action, never inf."""
+    env = CBFShield(gym.make("TunnelFlight-v0", task="proximity"))
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1e300, 0.0, 0.0, 0.0]))
+    assert np.all(np.isfinite(info["shield_action"])) and info["shield_action"][0] == 1.0
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v0", num_envs=2,
+                                        vectorization_mode="vector_entry_point", task="proximity"))
+    venv.reset(seed=0)
+    _, _, _, _, info = venv.step(np.array([[1e39, 0.0, 0.0, 0.0], [0.0, -1e39, 0.0, 0.0]]))
+    assert np.all(np.isfinite(info["shield_action"]))
+    assert info["shield_action"][0, 0] == 1.0 and info["shield_action"][1, 1] == -1.0

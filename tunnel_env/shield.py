@@ -438,7 +438,7 @@ class ShieldCore:
             b = b.reshape(n, -1)
         violated = np.empty(n, dtype=bool)
         _rows_violated(A, b, u0, ROW_TOL, violated)
-        applied = action.astype(np.float32, copy=True)
+        applied = a0.astype(np.float32)  # clipped first: a finite 1e300 must not become inf
         correction = np.zeros(n)
         feasible = np.ones(n, dtype=bool)
         slack = np.zeros(n)
@@ -559,7 +559,8 @@ class CBFShield(gym.Wrapper):
         info["shield_correction"] = np.float64(corr[0])
         info["shield_feasible"] = np.bool_(ok[0])
         info["shield_slack"] = np.float64(slack[0])
-        info["shield_action"] = np.asarray(out, dtype=np.float32)
+        # what the env applies: clipped (a finite 1e300 must not be cast to inf)
+        info["shield_action"] = np.clip(np.asarray(out, dtype=np.float64), -1.0, 1.0).astype(np.float32)
         if self.core.penalty:
             reward = float(reward) - self.core.penalty * float(corr[0])
         return obs, reward, terminated, truncated, info
@@ -611,7 +612,7 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         hit = hit & ~skip
         applied[skip] = acts[skip]
         corr[skip], ok[skip], slack[skip] = 0.0, True, 0.0
-        out = np.where(hit[:, None], applied, acts.astype(np.float32))
+        out = np.where(hit[:, None], applied, np.clip(acts.astype(np.float64), -1.0, 1.0).astype(np.float32))
         obs, reward, terminated, truncated, info = self.env.step(out)
         self._obs = np.array(obs, copy=True)
         if self._next_step_reset:
