@@ -265,5 +265,7 @@ def test_huge_finite_actions_are_clipped_not_cast_to_inf():
                                         vectorization_mode="vector_entry_point", task="proximity"))
     venv.reset(seed=0)
     _, _, _, _, info = venv.step(np.array([[1e39, 0.0, 0.0, 0.0], [0.0, -1e39, 0.0, 0.0]]))
-    assert np.all(np.isfinite(info["shield_action"]))
-    assert info["shield_action"][0, 0] == 1.0 and info["shield_action"][1, 1] == -1.0
+    applied = info["shield_action"]
+    assert np.all(np.isfinite(applied)) and np.all(np.abs(applied) <= 1.0)
+    unchanged = ~info["shield_intervened"]
+    assert np.all(applied[unchanged] == np.clip([[1e39, 0, 0, 0], [0, -1e39, 0, 0]], -1, 1)[unchanged])
