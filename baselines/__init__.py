@@ -1,14 +1,14 @@
 """The paper's controllers (§VI) as policies: Naive MPC, MPC-HC, MPC-CBF.
 
-    from baselines import make_policy
+    from tunnelflight.baselines import make_policy
     policy = make_policy("mpc_cbf", env.unwrapped.config)        # preset "default", solver "qp"
     action, _ = policy.predict(obs)
 """
 
 from __future__ import annotations
 
-from baselines.policy import MPCPolicy
-from baselines.presets import CONTROLLERS, SOLVERS, MPCParams, get_preset
+from tunnelflight.baselines.policy import MPCPolicy
+from tunnelflight.baselines.presets import CONTROLLERS, SOLVERS, MPCParams, get_preset
 from tunnel_env.config import TunnelFlightConfig
 
 __all__ = ["CONTROLLERS", "SOLVERS", "MPCParams", "MPCPolicy", "get_preset", "make_policy"]

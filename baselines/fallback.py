@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.problem import MPCProblem
+from tunnelflight.baselines.problem import MPCProblem
 
 
 def shifted_plan_is_safe(problem: MPCProblem, U_shift: np.ndarray) -> bool:

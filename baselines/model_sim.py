@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.model import simulate
+from tunnelflight.baselines.model import simulate
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.geometry import level_half_extents_m
 from tunnel_env.layout import ObsLayout

@@ -6,11 +6,11 @@ import time
 
 import numpy as np
 
-from baselines.fallback import braking_action, shifted_plan_is_safe
-from baselines.presets import CONTROLLERS, SOLVERS, MPCParams
-from baselines.problem import MPCProblem
-from baselines.qp import QPSolver
-from baselines.slsqp import SLSQPSolver
+from tunnelflight.baselines.fallback import braking_action, shifted_plan_is_safe
+from tunnelflight.baselines.presets import CONTROLLERS, SOLVERS, MPCParams
+from tunnelflight.baselines.problem import MPCProblem
+from tunnelflight.baselines.qp import QPSolver
+from tunnelflight.baselines.slsqp import SLSQPSolver
 from tunnel_env.config import TunnelFlightConfig
 
 

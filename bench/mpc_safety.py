@@ -26,7 +26,7 @@ SURFACES = ("ground", "ceiling", "sidewall")
 def run_episode(job: tuple) -> dict:
     """One episode; job = (task, surface, clearance_m, seed, steps, controller, preset)."""
     import tunnel_env  # noqa: F401  (registers the env in the worker)
-    from baselines import make_policy
+    from tunnelflight.baselines import make_policy
 
     task, surface, clearance, seed, steps, controller, preset = job
     kw = {} if task != "hover" else {"surface": surface, "hover_clearance_m": clearance}

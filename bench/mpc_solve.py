@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
-from baselines import make_policy
+from tunnelflight.baselines import make_policy
 
 CASES = {"I": "bounding", "III": "proximity"}
 

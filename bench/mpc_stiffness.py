@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
-from baselines import make_policy
+from tunnelflight.baselines import make_policy
 
 AXES = {"x": 0, "y": 1, "z": 2}
 # Hover at mid-height (centre 0.94 m above the ground), every effect off.

@@ -125,8 +125,8 @@ def paths_and_shield(task: str, chunk: int, rounds: int, new_batch_size: int | N
     """The default part (module docstring); ``new_batch_size`` overrides the new default's."""
     import torch
 
-    from train.config import TrainConfig
-    from train.envs import make_vec_env
+    from tunnelflight.train.config import TrainConfig
+    from tunnelflight.train.envs import make_vec_env
 
     torch.set_num_threads(1)
     old = TrainConfig(task=task, vec_env="dummy", n_envs=8, n_steps=256, batch_size=256, progress_bar=False)
@@ -179,8 +179,8 @@ def ppo_rate(env_id: str, steps: int, seed: int, env_kwargs: dict,
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from train.config import TrainConfig
-    from train.envs import make_env, make_vec_env
+    from tunnelflight.train.config import TrainConfig
+    from tunnelflight.train.envs import make_env, make_vec_env
 
     torch.set_num_threads(1)
     cfg = TrainConfig(env_id=env_id, env_kwargs=env_kwargs, seed=seed, progress_bar=False)
@@ -208,8 +208,8 @@ def ab_rounds(rounds: int, task: str, chunk: int = 2048) -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from train.config import TrainConfig
-    from train.envs import make_env, make_vec_env
+    from tunnelflight.train.config import TrainConfig
+    from tunnelflight.train.envs import make_env, make_vec_env
 
     torch.set_num_threads(1)
 

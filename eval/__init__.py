@@ -5,6 +5,6 @@
     import eval; rows = eval.evaluate(policy, cases=("case1",), seeds=3)   # any policy
 """
 
-from eval.api import evaluate
+from tunnelflight.eval.api import evaluate
 
 __all__ = ["evaluate"]

@@ -24,12 +24,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from eval import protocols, tables
-from eval.backends import BACKENDS, run_jobs
-from eval.policies import LEARN_EXTRA, import_target
-from eval.runner import learned_tasks
-from eval.specs import SHIPPED_LEARNED, ControllerSpec
-from train.run_dir import CheckpointError
+from tunnelflight.eval import protocols, tables
+from tunnelflight.eval.backends import BACKENDS, run_jobs
+from tunnelflight.eval.policies import LEARN_EXTRA, import_target
+from tunnelflight.eval.runner import learned_tasks
+from tunnelflight.eval.specs import SHIPPED_LEARNED, ControllerSpec
+from tunnelflight.train.run_dir import CheckpointError
 
 PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
 FULL_SET = PAPER_SET + ("mpc_cbf@paper",)
@@ -245,7 +245,7 @@ def validate(cfg: EvalConfig) -> list[ControllerSpec]:
         if spec.name == "import":
             import_target(spec.target)  # fail here, not in a worker
         if spec.name == "run":  # load it once here: a bad or untrusted file fails before any job
-            from eval.policies import load_files
+            from tunnelflight.eval.policies import load_files
 
             wanted = [protocols.CASE_TASK[c] for c in cfg.cases]
             run_tasks = learned_tasks(spec)
@@ -378,7 +378,7 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     if flat:
         np.savez_compressed(out / "trajectories.npz", **flat)
     if cfg.figures:
-        from eval import figures
+        from tunnelflight.eval import figures
 
         figdir = out / "figures"
         figdir.mkdir(exist_ok=True)
@@ -434,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config_from_args(args)
         validate(cfg)
         if cfg.out is not None:  # before the evaluation, not after it has run
-            from train.preflight import check_writable
+            from tunnelflight.train.preflight import check_writable
 
             check_writable(cfg.out, "--out")
     except (ValueError, TypeError, FileNotFoundError, KeyError, CheckpointError) as err:

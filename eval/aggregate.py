@@ -155,9 +155,9 @@ def evaluate_runs(run_dirs: Sequence[Path], label: str, seeds: Sequence[int], st
     :param cases: keep only runs whose case is listed (default: all).
     :raises ValueError: two runs with the same training seed, or the runs' tasks differ.
     """
-    from eval import protocols
-    from eval.backends import run_jobs
-    from eval.specs import ControllerSpec
+    from tunnelflight.eval import protocols
+    from tunnelflight.eval.backends import run_jobs
+    from tunnelflight.eval.specs import ControllerSpec
 
     jobs, meta = [], []
     train_seeds: dict[int, Path] = {}
@@ -226,7 +226,7 @@ def markdown(agg: Sequence[dict]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from eval.backends import BACKENDS
+    from tunnelflight.eval.backends import BACKENDS
 
     p = argparse.ArgumentParser(prog="python -m eval.aggregate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -16,10 +16,10 @@ from collections.abc import Iterable, Sequence
 from functools import partial
 from typing import Any
 
-from eval import protocols
-from eval.backends import BACKENDS, run_jobs
-from eval.runner import run_job
-from eval.specs import ControllerSpec
+from tunnelflight.eval import protocols
+from tunnelflight.eval.backends import BACKENDS, run_jobs
+from tunnelflight.eval.runner import run_job
+from tunnelflight.eval.specs import ControllerSpec
 
 
 def _seeds(seeds: int | Iterable[int], start: int, name: str) -> list[int]:
@@ -95,12 +95,12 @@ def evaluate(
             raise ValueError("label is the controller string itself for string policies; "
                              f"got label={label!r} for {policy!r}")
     else:
-        from eval.policies import as_policy
+        from tunnelflight.eval.policies import as_policy
 
         as_policy(policy)  # TypeError now, not inside a job
         spec = ControllerSpec("object", target=label or "policy", shield=shield)
         obj = policy
-    from eval.runner import learned_tasks
+    from tunnelflight.eval.runner import learned_tasks
 
     flies = learned_tasks(spec)
     kw = dict(env_kwargs or {})

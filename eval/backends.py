@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from eval.runner import run_job
+from tunnelflight.eval.runner import run_job
 
 BACKENDS = ("serial", "local", "ray")
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.paper import PAPER_CONTROLLERS, TABLE_III
+from tunnelflight.eval.paper import PAPER_CONTROLLERS, TABLE_III
 
 DPI = 64  # small PNGs: they are committed under docs/figures/
 
@@ -128,7 +128,7 @@ def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
     :param rows: the Case II search summaries (``case == "case2"``).
     :param grid_top_m: the grid's largest clearance, m (where the crosses go).
     """
-    from eval.metrics import mean_ci95
+    from tunnelflight.eval.metrics import mean_ci95
 
     plt = _plt()
     surfaces = ("ground", "ceiling", "sidewall")

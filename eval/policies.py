@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from eval.specs import ControllerSpec
+from tunnelflight.eval.specs import ControllerSpec
 
 ALL_TASKS = frozenset(("bounding", "hover", "proximity"))
 LEARN_EXTRA = "pip install 'tunnelflight[learn]'"
@@ -266,7 +266,7 @@ def _stats(folder: Path, where: str, trust_pickle: bool, observation_space, acti
     """VecNormalize from ``vecnormalize.json`` (data) or, trusted, ``vecnormalize.pkl``."""
     import json
 
-    from train.normstats import NormStatsError, vecnorm_from_dict
+    from tunnelflight.train.normstats import NormStatsError, vecnorm_from_dict
 
     data_file, pickle_file = folder / "vecnormalize.json", folder / "vecnormalize.pkl"
     if data_file.is_file():
@@ -296,7 +296,7 @@ def _stats(folder: Path, where: str, trust_pickle: bool, observation_space, acti
 def _sb3_model(zip_path: Path, algo: str | None, spaces, trust_pickle: bool):
     import stable_baselines3
 
-    from train.sb3_files import UnsafeModelError, load_model, read_data
+    from tunnelflight.train.sb3_files import UnsafeModelError, load_model, read_data
 
     blob = zip_path.read_bytes()
     try:
@@ -331,7 +331,7 @@ def load_files(spec: ControllerSpec, task: str) -> LoadedPolicy:
     path = Path(spec.run_dir)
     kind = run_kind(path)
     if kind == "train":
-        from train import load_policy
+        from tunnelflight.train import load_policy
 
         policy = load_policy(path)
         return LoadedPolicy(policy, policy.config.task, bool(policy.shield_at_eval),
@@ -370,7 +370,7 @@ def tasks(spec: ControllerSpec) -> frozenset[str]:
             info = zoo_run(path)
             return frozenset((_task_of(info["env_id"], info["env_kwargs"], f"run={path}")[0],))
         return ALL_TASKS
-    from train.shipped import policy_configs
+    from tunnelflight.train.shipped import policy_configs
 
     mode = "none" if spec.name == "ppo" else "train"
     return frozenset(c.get("task", "bounding") for _, c in policy_configs()

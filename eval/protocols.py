@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eval import metrics
-from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+from tunnelflight.eval import metrics
+from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 CASES = ("case1", "case2", "case3")
 CASE_TASK = {"case1": "bounding", "case2": "hover", "case3": "proximity"}

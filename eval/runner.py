@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 
-from eval import metrics
-from eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
-from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+from tunnelflight.eval import metrics
+from tunnelflight.eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
+from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
 
 # Summary fields that measure wall-clock time: they differ between runs and backends.
@@ -40,7 +40,7 @@ def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
 def shipped_policy_name(name: str, task: str) -> str:
     """The shipped policy for ``ppo`` (trained without shield) or ``ppo_shield`` (trained
     behind it), found by the task and shield mode in each shipped config.json."""
-    from train.shipped import policy_configs
+    from tunnelflight.train.shipped import policy_configs
 
     mode = "none" if name == "ppo" else "train"
     runs = policy_configs()
@@ -56,7 +56,7 @@ def shipped_policy_name(name: str, task: str) -> str:
 
 def learned_tasks(spec: ControllerSpec) -> set[str]:
     """Tasks a controller has a policy for (a run is trained on one task; see eval.policies)."""
-    from eval.policies import tasks
+    from tunnelflight.eval.policies import tasks
 
     return set(tasks(spec))
 
@@ -66,7 +66,7 @@ def load_controller(spec: ControllerSpec, task: str, policy=None):
 
     :param policy: the in-process policy of an ``object`` spec.
     """
-    from eval import policies
+    from tunnelflight.eval import policies
 
     if spec.name == "object":
         if policy is None:
@@ -78,7 +78,7 @@ def load_controller(spec: ControllerSpec, task: str, policy=None):
     if spec.name == "run":
         loaded = policies.load_files(spec, task)
     else:  # ppo / ppo_shield: a shipped policy
-        from train import load_policy
+        from tunnelflight.train import load_policy
 
         p = load_policy(shipped_policy_name(spec.name, task))
         loaded = policies.LoadedPolicy(p, p.config.task, bool(p.shield_at_eval), dict(p.config.env_kwargs))
@@ -98,7 +98,7 @@ def run_episode(job: EpisodeJob, policy=None) -> dict:
     kwargs = job.kwargs
     task = kwargs.get("task", "bounding")
     if spec.scripted:
-        import baselines
+        from tunnelflight import baselines
 
         env = make_env(kwargs, job.max_episode_steps, spec.shield)
         policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,

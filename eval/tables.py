@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.metrics import mean_ci95
-from eval.paper import PAPER_CONTROLLERS, TABLE_III
+from tunnelflight.eval.metrics import mean_ci95
+from tunnelflight.eval.paper import PAPER_CONTROLLERS, TABLE_III
 
 
 def _case2_rows(surface: str) -> tuple:
@@ -222,7 +222,7 @@ def sensitivity(searches: Sequence[dict], tols_m: Sequence[float]) -> list[dict]
     :return: one row per search: controller, surface, seed, the stable-hover centre
         distance and ``tol_<m>`` = the secondary rule's centre distance at each tolerance.
     """
-    from eval.protocols import tolerance_sensitivity
+    from tunnelflight.eval.protocols import tolerance_sensitivity
 
     out = []
     for s in searches:

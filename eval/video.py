@@ -20,8 +20,8 @@ import os
 import sys
 from pathlib import Path
 
-from eval.runner import load_controller, make_env
-from eval.specs import ControllerSpec
+from tunnelflight.eval.runner import load_controller, make_env
+from tunnelflight.eval.specs import ControllerSpec
 
 TASKS = ("bounding", "hover", "proximity")
 
@@ -94,7 +94,7 @@ def _policy_and_env(spec: ControllerSpec, task: str, env_kwargs: dict, steps: in
     ``eval.runner`` builds them for an episode."""
     kwargs = {**env_kwargs, "task": task, "randomize": False, "render_mode": "rgb_array"}
     if spec.scripted:
-        import baselines
+        from tunnelflight import baselines
 
         env = make_env(kwargs, steps, spec.shield)
         policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,

@@ -7,10 +7,10 @@ import importlib.util
 import numpy as np
 import pytest
 
-from eval.backends import run_jobs, run_local, run_serial
-from eval.protocols import episode_jobs, hover_jobs
-from eval.runner import TIMING_FIELDS
-from eval.specs import ControllerSpec
+from tunnelflight.eval.backends import run_jobs, run_local, run_serial
+from tunnelflight.eval.protocols import episode_jobs, hover_jobs
+from tunnelflight.eval.runner import TIMING_FIELDS
+from tunnelflight.eval.specs import ControllerSpec
 
 
 def _square_with_noise(job: int) -> tuple[int, float]:

@@ -288,7 +288,7 @@ def test_sphere_form_is_validated_and_mpc_default_unchanged():
 # ---- the safety argument's ingredients (docs/controllers.md §4) ------------------------
 def test_lag_shifted_state_is_a_double_integrator_in_the_command():
     """p~ = p + tau v, v~ = v + tau a with a' = (u - a) / tau obeys p~'' = u exactly."""
-    from baselines.model import zoh_matrices
+    from tunnelflight.baselines.model import zoh_matrices
 
     tau, T = 0.2, 0.1
     rng = np.random.default_rng(0)

@@ -8,8 +8,8 @@ import pickle
 import numpy as np
 import pytest
 
-from eval import protocols, tables
-from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+from tunnelflight.eval import protocols, tables
+from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 GRID = (0.5, 0.4, 0.3, 0.2, 0.1)
 
@@ -235,7 +235,7 @@ def test_hover_job_defaults_are_the_protocol_defaults():
      (["--cases", "case2", "--hover-tols", "a"], "--hover-tols")],
 )
 def test_cli_rejects_bad_input_before_running(argv, needle, capsys):
-    from eval.__main__ import main
+    from tunnelflight.eval.__main__ import main
 
     with pytest.raises(SystemExit) as exc:
         main(argv + ["--no-progress"])
@@ -249,14 +249,14 @@ def test_cli_rejects_bad_input_before_running(argv, needle, capsys):
      (["--hover-growth-slack", "-0.1"], "--hover-growth-slack")],
 )
 def test_cli_rejects_bad_hover_rule(argv, needle):
-    from eval.__main__ import build_parser, config_from_args
+    from tunnelflight.eval.__main__ import build_parser, config_from_args
 
     with pytest.raises(ValueError, match=needle):  # main() prints it as one line, exit 2
         config_from_args(build_parser().parse_args(["--cases", "case2", *argv]))
 
 
 def test_cli_passes_the_hover_rule_to_the_jobs(monkeypatch):
-    import eval.__main__ as cli
+    import tunnelflight.eval.__main__ as cli
 
     cfg = cli.config_from_args(cli.build_parser().parse_args(
         ["--quick", "--cases", "case2", "--hover-bound", "0.3", "--hover-growth-ratio", "2",
@@ -396,8 +396,8 @@ def test_csv_and_json_writers(tmp_path):
 
 # ---- the runner on short real episodes -------------------------------------------------------
 def test_case1_reports_tracking_error_against_the_projected_reference():
-    from eval.metrics import project_into_ball_m
-    from eval.runner import run_episode
+    from tunnelflight.eval.metrics import project_into_ball_m
+    from tunnelflight.eval.runner import run_episode
     from tunnel_env.config import TunnelFlightConfig
 
     (job,) = protocols.episode_jobs("case1", [ControllerSpec("naive_mpc")], [0], 60, record_seed=0)
@@ -416,7 +416,7 @@ def test_case1_reports_tracking_error_against_the_projected_reference():
 
 
 def test_case3_keeps_the_trace_the_common_horizon_needs():
-    from eval.runner import TRACE_FIELDS, run_episode
+    from tunnelflight.eval.runner import TRACE_FIELDS, run_episode
 
     (job,) = protocols.episode_jobs("case3", [ControllerSpec("naive_mpc")], [0], 25)
     res = run_episode(job)
@@ -429,7 +429,7 @@ def test_case3_keeps_the_trace_the_common_horizon_needs():
 
 @pytest.mark.parametrize(("surface", "offset_m"), [("ceiling", 0.04), ("sidewall", 0.2614)])
 def test_hover_walk_on_real_episodes(surface, offset_m):
-    from eval.runner import run_hover_search
+    from tunnelflight.eval.runner import run_hover_search
 
     grid = (0.6, 0.3, 0.1, 0.04)
     (job,) = protocols.hover_jobs([ControllerSpec("naive_mpc")], [0], surfaces=(surface,),
@@ -459,7 +459,7 @@ def test_hover_walk_on_real_episodes(surface, offset_m):
 # ---- the README's main command, end to end ----------------------------------------------------
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):  # about 100 s on two cores
-    from eval.__main__ import main
+    from tunnelflight.eval.__main__ import main
 
     out = tmp_path_factory.mktemp("quick")
     assert main(["--quick", "--out", str(out), "--no-progress", "--workers", "2"]) == 0
@@ -530,8 +530,8 @@ def test_quick_holds_the_safety_claims(quick_run):
 @pytest.mark.slow
 def test_learned_run_dir_with_shield(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from eval.backends import run_jobs
-    from train.__main__ import main as train_main
+    from tunnelflight.eval.backends import run_jobs
+    from tunnelflight.train.__main__ import main as train_main
 
     run = tmp_path / "ppo_run"
     args = ["--task", "proximity", "--shield", "deploy", "--n-envs", "2", "--n-steps", "64",
@@ -553,8 +553,8 @@ def test_learned_run_dir_with_shield(tmp_path):
 
 
 def test_intervals_only_over_enough_seeds_and_quick_has_the_learned_rows():
-    from eval.__main__ import build_parser, config_from_args
-    from eval.tables import MIN_SEEDS_FOR_CI, _fmt_num
+    from tunnelflight.eval.__main__ import build_parser, config_from_args
+    from tunnelflight.eval.tables import MIN_SEEDS_FOR_CI, _fmt_num
 
     few = {"mean": 0.5, "ci95": 3.0, "n": MIN_SEEDS_FOR_CI - 1}
     many = {"mean": 0.5, "ci95": 0.1, "n": MIN_SEEDS_FOR_CI}

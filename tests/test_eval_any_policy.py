@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import eval as tf_eval
-from eval.runner import TIMING_FIELDS
+import tunnelflight.eval as tf_eval
+from tunnelflight.eval.runner import TIMING_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--cases", "case1", "--seeds", "1", "--steps", "10", "--no-progress", "--backend", "serial",
@@ -71,7 +71,7 @@ def test_evaluate_callable_and_predict_object_agree():
 
 def test_evaluate_object_equals_the_builtin_controller():
     """An MPC handed over as an object scores exactly what its built-in name scores."""
-    import baselines
+    from tunnelflight import baselines
     from tunnel_env.config import TunnelFlightConfig
 
     mpc = baselines.make_policy("mpc_cbf", TunnelFlightConfig.from_kwargs(task="bounding", randomize=False))
@@ -117,7 +117,7 @@ def user_module(tmp_path, monkeypatch):
 
 
 def test_module_attr_specs_on_the_command_line(user_module, tmp_path, capsys):
-    from eval.__main__ import main
+    from tunnelflight.eval.__main__ import main
 
     out = tmp_path / "out"
     ctrls = "my_tf_policies:policy,my_tf_policies:make,my_tf_policies:act,my_tf_policies:Up"
@@ -144,7 +144,7 @@ def test_module_attr_specs_on_the_command_line(user_module, tmp_path, capsys):
      ("my_tf_policies:not_a_policy", "is neither a policy")],
 )
 def test_module_attr_errors_are_one_line(ctrl, needle, user_module, capsys):
-    from eval.__main__ import main
+    from tunnelflight.eval.__main__ import main
 
     with pytest.raises(SystemExit) as exc:
         main(SHORT + ["--controllers", ctrl])
@@ -162,7 +162,7 @@ def test_module_attr_errors_are_one_line(ctrl, needle, user_module, capsys):
      (["--seeds", "0"], "--seeds must be >= 1")],
 )
 def test_cli_errors_are_one_line(argv, needle, capsys, monkeypatch):
-    import eval.__main__ as cli
+    import tunnelflight.eval.__main__ as cli
 
     monkeypatch.setattr(cli, "evaluate", lambda cfg: pytest.fail("the evaluation ran"))
     with pytest.raises(SystemExit) as exc:
@@ -172,7 +172,7 @@ def test_cli_errors_are_one_line(argv, needle, capsys, monkeypatch):
 
 
 def test_unwritable_out_fails_before_the_evaluation(tmp_path, capsys, monkeypatch):
-    import eval.__main__ as cli
+    import tunnelflight.eval.__main__ as cli
 
     (tmp_path / "file").write_text("")
     monkeypatch.setattr(cli, "evaluate", lambda cfg: pytest.fail("the evaluation ran"))
@@ -183,7 +183,7 @@ def test_unwritable_out_fails_before_the_evaluation(tmp_path, capsys, monkeypatc
 
 
 def test_help_points_to_installed_docs():
-    from eval.__main__ import build_parser
+    from tunnelflight.eval.__main__ import build_parser
 
     text = build_parser().format_help()
     assert "docs/" not in text and "python -m pydoc eval.protocols" in text
@@ -228,7 +228,7 @@ def _zoo_folder(root: Path, shield: bool) -> Path:
 
 
 def test_rl_zoo3_folder_needs_trust_for_its_pickle_then_scores(tmp_path, capsys):
-    from eval.__main__ import main
+    from tunnelflight.eval.__main__ import main
 
     run, model, venv = _zoo_folder(tmp_path, shield=True)
     argv = ["--controllers", f"run={run}", "--cases", "case3", "--seeds", "1", "--steps", "10",
@@ -240,8 +240,8 @@ def test_rl_zoo3_folder_needs_trust_for_its_pickle_then_scores(tmp_path, capsys)
     rows = tf_eval.evaluate(f"run={run}", cases=("case3",), seeds=1, steps=10, trust_pickle=True)
     assert rows[0]["task"] == "proximity" and rows[0]["shield"] is True  # config.yml's wrapper
     # its actions are the model's on normalised observations
-    from eval.policies import load_files
-    from eval.specs import ControllerSpec
+    from tunnelflight.eval.policies import load_files
+    from tunnelflight.eval.specs import ControllerSpec
 
     loaded = load_files(ControllerSpec.parse(f"run={run}", trust_pickle=True), "proximity")
     obs = np.asarray(venv.get_original_obs(), dtype=np.float32)
@@ -251,7 +251,7 @@ def test_rl_zoo3_folder_needs_trust_for_its_pickle_then_scores(tmp_path, capsys)
     assert tf_eval.evaluate(f"run={run}", cases=("case1", "case3"), seeds=1, steps=5,
                             trust_pickle=True)[0]["case"] == "case3"
     # converted once to data, it needs no trust
-    from train.convert import main as convert_main
+    from tunnelflight.train.convert import main as convert_main
 
     assert convert_main([str(run / "TunnelFlight-v0" / "vecnormalize.pkl"), "--trust-pickle"]) == 0
     capsys.readouterr()
@@ -267,7 +267,7 @@ def test_plain_sb3_zip_scores_on_any_case(tmp_path):
     rows = tf_eval.evaluate(f"run={tmp_path / 'mine.zip'}", cases=("case1", "case3"), seeds=1, steps=5)
     assert [r["case"] for r in rows] == ["case1", "case3"]  # no task recorded: flies both
     venv.save(str(tmp_path / "vecnormalize.pkl"))  # statistics beside it: a pickle
-    from eval.policies import PolicyLoadError
+    from tunnelflight.eval.policies import PolicyLoadError
 
     with pytest.raises(PolicyLoadError, match="trust_pickle"):
         tf_eval.evaluate(f"run={tmp_path / 'mine.zip'}", cases=("case1",), seeds=1, steps=5)
@@ -301,7 +301,7 @@ def test_plain_zip_with_a_pickled_payload_is_refused_unrun(tmp_path):
     with zipfile.ZipFile(tmp_path / "evil.zip", "w") as z:
         for n, b in entries.items():
             z.writestr(n, b)
-    from eval.policies import PolicyLoadError
+    from tunnelflight.eval.policies import PolicyLoadError
 
     with pytest.raises(PolicyLoadError, match="'surprise'.*stored as a pickle"):
         tf_eval.evaluate(f"run={tmp_path / 'evil.zip'}", cases=("case1",), seeds=1, steps=5)
@@ -338,8 +338,8 @@ def test_malformed_run_folder_is_one_line_before_any_job(edit, needle, tmp_path,
     pytest.importorskip("stable_baselines3")
     import shutil
 
-    from eval.__main__ import main
-    from train.shipped import policy_dir
+    from tunnelflight.eval.__main__ import main
+    from tunnelflight.train.shipped import policy_dir
 
     run = tmp_path / "run"
     shutil.copytree(policy_dir("bounding_none"), run)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from eval import metrics as m
+from tunnelflight.eval import metrics as m
 
 
 def test_sphere_excursion_and_boundary():

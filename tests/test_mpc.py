@@ -7,11 +7,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from baselines import make_policy
-from baselines.model import condensed_matrices, simulate
-from baselines.model_sim import level_clearance, make_obs, step
-from baselines.presets import get_preset
-from baselines.problem import MPCProblem
+from tunnelflight.baselines import make_policy
+from tunnelflight.baselines.model import condensed_matrices, simulate
+from tunnelflight.baselines.model_sim import level_clearance, make_obs, step
+from tunnelflight.baselines.presets import get_preset
+from tunnelflight.baselines.problem import MPCProblem
 from tunnel_env.barriers import sphere_barrier, surface_barrier
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout

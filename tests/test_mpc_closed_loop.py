@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
-from baselines import make_policy
+from tunnelflight.baselines import make_policy
 
 SEEDS = range(20)
 

@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 pytest.importorskip("stable_baselines3")
 
-from train.ppo_lag import LagrangeState, PPOLagrangian, pid_lagrange_update  # noqa: E402
+from tunnelflight.train.ppo_lag import LagrangeState, PPOLagrangian, pid_lagrange_update  # noqa: E402
 
 EPISODE_STEPS = 20
 
@@ -117,9 +117,9 @@ def test_bad_lagrangian_arguments_are_refused():
 
 
 def test_ppo_lag_pipeline_logs_saves_loads_and_resumes(tmp_path):
-    from train import load_policy
-    from train import run_dir as rd
-    from train.__main__ import main
+    from tunnelflight.train import load_policy
+    from tunnelflight.train import run_dir as rd
+    from tunnelflight.train.__main__ import main
 
     run = tmp_path / "lag"
     args = ["--task", "bounding", "--algo", "ppo_lag", "--cost-limit", "5", "--lagrange-ki", "0.05",
@@ -128,7 +128,7 @@ def test_ppo_lag_pipeline_logs_saves_loads_and_resumes(tmp_path):
             "--n-eval-episodes", "1", "--progress-bar", "false",
             "--env-kwargs", '{"max_episode_steps": 30}', "--run-dir", str(run)]
     assert main(args) == 0
-    from train.policy import load_model_files
+    from tunnelflight.train.policy import load_model_files
 
     model, _, _ = load_model_files(run, algo_class=PPOLagrangian)
     assert isinstance(model, PPOLagrangian) and model.cost_limit == 5.0

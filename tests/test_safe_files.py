@@ -19,9 +19,9 @@ import gymnasium as gym  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize  # noqa: E402
 
-from train import CheckpointError, TrainConfig, list_policies, load_policy  # noqa: E402
-from train import run_dir as rd  # noqa: E402
-from train.normstats import (  # noqa: E402
+from tunnelflight.train import CheckpointError, TrainConfig, list_policies, load_policy  # noqa: E402
+from tunnelflight.train import run_dir as rd  # noqa: E402
+from tunnelflight.train.normstats import (  # noqa: E402
     NormStatsError,
     space_from_dict,
     space_to_dict,
@@ -126,7 +126,7 @@ def test_run_folder_loads_without_any_unpickling(tmp_path, monkeypatch):
 @pytest.mark.parametrize("name", list_policies())
 def test_shipped_policy_safe_load_equals_sb3_full_load(name):
     """The replaced entries rebuild the very network SB3's own (unpickling) load builds."""
-    from train.shipped import policy_dir
+    from tunnelflight.train.shipped import policy_dir
 
     policy = load_policy(name)
     folder = policy_dir(name)
@@ -226,14 +226,14 @@ def test_pickled_statistics_are_refused_everywhere(tmp_path, capsys):
 
     with pytest.raises(CheckpointError, match="as a pickle.*python -m train.convert"):
         load_policy(run)
-    from train.__main__ import main as train_main
+    from tunnelflight.train.__main__ import main as train_main
 
     assert train_main(["--run-dir", str(run), "--resume"]) == 2
     err = capsys.readouterr().err
     assert "as a pickle" in err and len(err.strip().splitlines()) == 1
-    from eval.backends import run_jobs
-    from eval.protocols import episode_jobs
-    from eval.specs import ControllerSpec
+    from tunnelflight.eval.backends import run_jobs
+    from tunnelflight.eval.protocols import episode_jobs
+    from tunnelflight.eval.specs import ControllerSpec
 
     with pytest.raises(CheckpointError, match="as a pickle"):
         run_jobs(episode_jobs("case1", [ControllerSpec.parse(f"run={run}")], [0], 5), "serial")
@@ -251,7 +251,7 @@ def test_convert_legacy_folder(tmp_path, capsys):
     meta["files"] = {"model.zip": meta["files"]["model.zip"], "vecnormalize.pkl": ""}
     (run / rd.META).write_text(json.dumps(meta))
     _recompute_checksums(run)
-    from train.convert import main as convert_main
+    from tunnelflight.train.convert import main as convert_main
 
     assert convert_main([str(run)]) == 2
     assert "--trust-pickle is required" in capsys.readouterr().err

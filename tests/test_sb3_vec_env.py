@@ -15,7 +15,7 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
 import tunnel_env  # noqa: E402, F401
-from train.vec_env import make_native_sb3_vec_env, split_infos  # noqa: E402
+from tunnelflight.train.vec_env import make_native_sb3_vec_env, split_infos  # noqa: E402
 
 
 def _dummy(n: int, kw: dict, shield: bool, penalty: float) -> DummyVecEnv:

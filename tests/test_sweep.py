@@ -10,10 +10,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from train import run_dir as rd  # noqa: E402
-from train.__main__ import main  # noqa: E402
-from train.config import TrainConfig  # noqa: E402
-from train.sweep import SeedJob, parse_seeds, seed_run_dir, seed_state, sweep_jobs, train_seed  # noqa: E402
+from tunnelflight.train import run_dir as rd  # noqa: E402
+from tunnelflight.train.__main__ import main  # noqa: E402
+from tunnelflight.train.config import TrainConfig  # noqa: E402
+from tunnelflight.train.sweep import SeedJob, parse_seeds, seed_run_dir, seed_state, sweep_jobs, train_seed  # noqa: E402
 
 FAST = ["--env-id", "Pendulum-v1", "--n-envs", "2", "--n-steps", "128", "--batch-size", "128",
         "--n-epochs", "1", "--eval-freq", "512", "--checkpoint-freq", "256",
@@ -97,7 +97,7 @@ def test_a_failing_seed_is_reported_not_raised(tmp_path):
 @pytest.mark.slow
 def test_ray_backend_runs_the_sweep_on_a_local_ray_instance(tmp_path):
     ray = pytest.importorskip("ray")
-    from train.sweep import run_sweep
+    from tunnelflight.train.sweep import run_sweep
 
     cfg = TrainConfig(env_id="Pendulum-v1", total_timesteps=256, n_envs=2, n_steps=128,
                       batch_size=128, n_epochs=1, eval_freq=256, checkpoint_freq=256, n_eval_episodes=1)

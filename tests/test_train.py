@@ -14,12 +14,12 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from train import CheckpointError, TrainConfig, load_policy  # noqa: E402
-from train import run_dir as rd  # noqa: E402
-from train.__main__ import build_parser, main  # noqa: E402
-from train.config import config_from_args  # noqa: E402
-from train.evaluate import run_episodes, summarise  # noqa: E402
-from train.trainer import start_or_resume  # noqa: E402
+from tunnelflight.train import CheckpointError, TrainConfig, load_policy  # noqa: E402
+from tunnelflight.train import run_dir as rd  # noqa: E402
+from tunnelflight.train.__main__ import build_parser, main  # noqa: E402
+from tunnelflight.train.config import config_from_args  # noqa: E402
+from tunnelflight.train.evaluate import run_episodes, summarise  # noqa: E402
+from tunnelflight.train.trainer import start_or_resume  # noqa: E402
 
 FAST = [
     "--env-id", "Pendulum-v1", "--n-envs", "2", "--n-steps", "256", "--batch-size", "128",
@@ -255,7 +255,7 @@ def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
     import sys
     from pathlib import Path
 
-    from train import hyperparams_path
+    from tunnelflight.train import hyperparams_path
 
     root = Path(__file__).resolve().parents[1]
     env = {**os.environ, "PYTHONPATH": str(root)}
@@ -272,7 +272,7 @@ def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
     saved = list(tmp_path.rglob("TunnelFlight-v0.zip"))
     assert len(saved) == 1
     assert list(tmp_path.rglob("vecnormalize.pkl"))  # normalize: true in the yml
-    import eval as tf_eval
+    import tunnelflight.eval as tf_eval
 
     rows = tf_eval.evaluate(f"run={saved[0].parent}", cases=("case1", "case3"), seeds=1, steps=10,
                             trust_pickle=True)  # rl-zoo3 pickles its statistics
@@ -311,7 +311,7 @@ def test_fresh_info_vec_env_equals_sb3_dummy_vec_env():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import tunnel_env  # noqa: F401
-    from train.envs import _fresh_info_dummy_vec_env_class
+    from tunnelflight.train.envs import _fresh_info_dummy_vec_env_class
 
     def fns():  # short episodes so resets and terminal observations occur
         return [lambda: gym.make("TunnelFlight-v0", max_episode_steps=7) for _ in range(2)]

@@ -44,7 +44,7 @@ def _one_line_error(text: str) -> str:
 )
 def test_start_errors_are_one_line_and_write_nothing(argv, needle, tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from train.__main__ import main
+    from tunnelflight.train.__main__ import main
 
     run = tmp_path / "run"
     assert main(argv + ["--run-dir", str(run), "--progress-bar", "false"]) == 2
@@ -54,7 +54,7 @@ def test_start_errors_are_one_line_and_write_nothing(argv, needle, tmp_path, cap
 
 def test_unwritable_run_dir_is_one_line(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from train.__main__ import main
+    from tunnelflight.train.__main__ import main
 
     (tmp_path / "file").write_text("")
     assert main(FAST + ["--run-dir", str(tmp_path / "file" / "run")]) == 2
@@ -68,8 +68,8 @@ def test_unwritable_run_dir_is_one_line(tmp_path, capsys):
 
 def test_failed_start_folder_is_taken_over_and_malformed_files_refuse_resume(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from train import run_dir as rd
-    from train.__main__ import main
+    from tunnelflight.train import run_dir as rd
+    from tunnelflight.train.__main__ import main
 
     run = tmp_path / "run"
     run.mkdir()
@@ -128,9 +128,9 @@ def test_shipped_files_by_name_from_any_directory(tmp_path):
 
 
 def test_name_lookup_rules(tmp_path):
-    from train import list_policies
-    from train.policy import resolve_run_dir
-    from train.shipped import hyperparams_path, policy_dir
+    from tunnelflight.train import list_policies
+    from tunnelflight.train.policy import resolve_run_dir
+    from tunnelflight.train.shipped import hyperparams_path, policy_dir
 
     assert len(list_policies()) == 6
     assert resolve_run_dir("bounding_none") == policy_dir("bounding_none")

@@ -9,7 +9,7 @@ pytest.importorskip("imageio_ffmpeg")
 
 import imageio.v2 as imageio  # noqa: E402
 
-from eval.video import main  # noqa: E402
+from tunnelflight.eval.video import main  # noqa: E402
 
 
 def _frames(path):

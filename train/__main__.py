@@ -18,8 +18,8 @@ import dataclasses
 import json
 import sys
 
-from train.config import TrainConfig, add_config_arguments, config_from_args
-from train.run_dir import CheckpointError
+from tunnelflight.train.config import TrainConfig, add_config_arguments, config_from_args
+from tunnelflight.train.run_dir import CheckpointError
 
 LEARN_EXTRA = "pip install 'tunnelflight[learn]'"
 
@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the path of the shipped rl-zoo3 hyperparameter file NAME "
                              "(ppo, ppo_shield) and exit, e.g. for --conf-file")
     add_config_arguments(parser)
-    from train.sweep import add_sweep_arguments
+    from tunnelflight.train.sweep import add_sweep_arguments
 
     add_sweep_arguments(parser)
     return parser
@@ -57,7 +57,7 @@ def _flag_message(err: BaseException) -> str:
 
 
 def _list_policies() -> None:
-    from train.shipped import policy_configs
+    from tunnelflight.train.shipped import policy_configs
 
     for name, cfg in policy_configs():
         print(f"{name}\ttask={cfg.get('task')}\tshield={cfg.get('shield')}")
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         _list_policies()
         return 0
     if args.print_hyperparams is not None:
-        from train.shipped import hyperparams_path
+        from tunnelflight.train.shipped import hyperparams_path
 
         try:
             print(hyperparams_path(args.print_hyperparams))
@@ -89,12 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as err:
         print(f"error: training needs the learn extra ({LEARN_EXTRA}): {err}", file=sys.stderr)
         return 2
-    from train.preflight import PreflightError, preflight
-    from train.trainer import start_or_resume
+    from tunnelflight.train.preflight import PreflightError, preflight
+    from tunnelflight.train.trainer import start_or_resume
 
     try:
         if any(getattr(args, a) is not None for a in ("seeds", "workers", "backend", "address")):
-            from train.sweep import sweep_main
+            from tunnelflight.train.sweep import sweep_main
 
             return sweep_main(args, config_from_args(args))
         if args.resume:

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from train import run_dir as rd
-from train.evaluate import run_episodes, summarise
-from train.policy import TrainedPolicy
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.evaluate import run_episodes, summarise
+from tunnelflight.train.policy import TrainedPolicy
 
 
 def _crossed(prev: int, now: int, every: int) -> bool:

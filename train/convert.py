@@ -20,7 +20,7 @@ import pickle
 import sys
 from pathlib import Path
 
-from train import run_dir as rd
+from tunnelflight.train import run_dir as rd
 
 
 def _unpickle_vecnorm(data: bytes, where: str):

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import gymnasium as gym
 
-from train.config import TrainConfig
+from tunnelflight.train.config import TrainConfig
 
 EVAL_SEED_OFFSET = 10_000
 
@@ -70,7 +70,7 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
     n = cfg.n_envs if n_envs is None else n_envs
     base = cfg.seed if seed is None else seed
     if cfg.resolved_vec_env == "native":
-        from train.vec_env import make_native_sb3_vec_env
+        from tunnelflight.train.vec_env import make_native_sb3_vec_env
 
         return make_native_sb3_vec_env(
             n, env_kwargs(cfg, training), seed=base, shield=shielded(cfg, training),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from train import run_dir as rd
+from tunnelflight.train import run_dir as rd
 
 
 def learning_curve(run_dir: str | Path, title: str | None = None) -> Path:

@@ -1,6 +1,6 @@
 """A trained policy with the SB3 ``predict`` call shape, normalisation folded in.
 
-    from train import load_policy
+    from tunnelflight.train import load_policy
     policy = load_policy("bounding_shield_train")     # a shipped policy by name, or a run folder
     env = policy.make_env()              # the benchmark task, shielded if the run says so
     obs, _ = env.reset(seed=0)
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from train import run_dir as rd
-from train.config import TrainConfig
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.config import TrainConfig
 
 
 class TrainedPolicy:
@@ -63,7 +63,7 @@ class TrainedPolicy:
         :param shield: override whether the CBF shield wraps it (default: the run's mode).
         :param overrides: extra ``gym.make`` keywords (e.g. ``render_mode="rgb_array"``).
         """
-        from train.envs import make_env
+        from tunnelflight.train.envs import make_env
 
         cfg = self.config
         if shield is not None and cfg.is_tunnel:
@@ -77,7 +77,7 @@ def resolve_run_dir(run_dir: str | os.PathLike) -> Path:
     A string without a path separator that names a shipped policy is that policy;
     write ``./bounding_none`` for a local folder of the same name.
     """
-    from train.shipped import list_policies, policy_dir
+    from tunnelflight.train.shipped import list_policies, policy_dir
 
     if isinstance(run_dir, str) and "/" not in run_dir and os.sep not in run_dir \
             and run_dir in list_policies():
@@ -121,7 +121,7 @@ def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu", a
     """
     from stable_baselines3 import PPO
 
-    from train.sb3_files import UnsafeModelError, load_model
+    from tunnelflight.train.sb3_files import UnsafeModelError, load_model
 
     folder = Path(folder)
     meta, blobs = rd.verified_files(folder)

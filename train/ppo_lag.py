@@ -1,6 +1,6 @@
 """PPO-Lagrangian: PPO (stable-baselines3) with a cost critic and a Lagrange multiplier.
 
-    from train.ppo_lag import PPOLagrangian
+    from tunnelflight.train.ppo_lag import PPOLagrangian
     model = PPOLagrangian("MlpPolicy", venv, cost_limit=25.0)   # per-episode cost
     model.learn(200_000)
 

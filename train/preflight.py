@@ -14,8 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from train import run_dir as rd
-from train.config import TrainConfig
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.config import TrainConfig
 
 # What a run writes after config.json; a folder with none of these never got going.
 _RUN_OUTPUTS = (rd.MODEL, rd.META, rd.EVALUATIONS, rd.ROLLOUTS, rd.SUMMARY)
@@ -67,7 +67,7 @@ def check_env(cfg: TrainConfig) -> None:
     import gymnasium as gym
 
     import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
-    from train.envs import make_env
+    from tunnelflight.train.envs import make_env
 
     try:
         gym.spec(cfg.env_id)

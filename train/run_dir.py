@@ -107,7 +107,7 @@ def model_bytes(model) -> bytes:
 
 def vecnorm_bytes(vecnorm) -> bytes | None:
     """VecNormalize statistics as JSON data (``train.normstats``), or None without one."""
-    from train.normstats import vecnorm_to_dict
+    from tunnelflight.train.normstats import vecnorm_to_dict
 
     if vecnorm is None:
         return None
@@ -116,7 +116,7 @@ def vecnorm_bytes(vecnorm) -> bytes | None:
 
 def spaces_meta(observation_space, action_space) -> dict:
     """The ``spaces`` entry of meta.json: both spaces as data."""
-    from train.normstats import space_to_dict
+    from tunnelflight.train.normstats import space_to_dict
 
     return {"observation": space_to_dict(observation_space), "action": space_to_dict(action_space)}
 
@@ -234,7 +234,7 @@ def verified_files(folder: str | os.PathLike) -> tuple[dict, dict[str, bytes]]:
 
 def read_spaces(meta: dict, where: str):
     """(observation space, action space) from meta.json's ``spaces`` entry, or None."""
-    from train.normstats import NormStatsError, space_from_dict
+    from tunnelflight.train.normstats import NormStatsError, space_from_dict
 
     spaces = meta.get("spaces")
     if spaces is None:
@@ -248,7 +248,7 @@ def read_spaces(meta: dict, where: str):
 
 def load_vecnorm(data: bytes | None, where: str, observation_space=None, action_space=None):
     """VecNormalize from vecnormalize.json bytes (no unpickling), or None without one."""
-    from train.normstats import NormStatsError, vecnorm_from_dict
+    from tunnelflight.train.normstats import NormStatsError, vecnorm_from_dict
 
     if data is None:
         return None

@@ -64,8 +64,11 @@ def pickled_entries(data: dict[str, Any]) -> list[str]:
     return sorted(k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v)
 
 
-# this package's own policy classes (PPO-Lagrangian's cost critic), imported like SB3's
-_OWN_POLICY_MODULES = ("train.ppo_lag",)
+# this package's own policy classes (PPO-Lagrangian's cost critic), imported like SB3's; the
+# key is the module name a zip names, the value the module imported ("train.ppo_lag" is the
+# name runs saved before the package was installed as tunnelflight.train)
+_OWN_POLICY_MODULES = {"tunnelflight.train.ppo_lag": "tunnelflight.train.ppo_lag",
+                       "train.ppo_lag": "tunnelflight.train.ppo_lag"}
 
 
 def _policy_class(entry: dict, where: str):
@@ -82,7 +85,7 @@ def _policy_class(entry: dict, where: str):
         raise UnsafeModelError(f"{where}: cannot tell the policy class from its text {sorted(names)}")
     (name,) = names
     try:
-        cls = getattr(importlib.import_module(module), name)
+        cls = getattr(importlib.import_module(_OWN_POLICY_MODULES.get(module, module)), name)
     except (ImportError, AttributeError):
         raise UnsafeModelError(f"{where}: policy class {module}.{name} not found in this "
                                "stable-baselines3") from None

@@ -20,10 +20,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from train import run_dir as rd
-from train.config import TrainConfig
-from train.evaluate import run_episodes, summarise
-from train.policy import load_policy
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.config import TrainConfig
+from tunnelflight.train.evaluate import run_episodes, summarise
+from tunnelflight.train.policy import load_policy
 
 FILES = (rd.MODEL, rd.VECNORM, rd.META, rd.CONFIG, rd.SUMMARY, rd.EVALUATIONS, rd.ROLLOUTS, rd.CURVE)
 

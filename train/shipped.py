@@ -1,6 +1,6 @@
 """What ships inside the ``train`` package, found by name through package resources.
 
-    from train import list_policies, load_policy
+    from tunnelflight.train import list_policies, load_policy
     list_policies()                      # ['bounding_none', 'bounding_shield_deploy', ...]
     policy = load_policy("bounding_none")
     python -m train --print-hyperparams ppo     # the rl-zoo3 file's path, from any directory
@@ -23,7 +23,7 @@ def _package_dir(sub: str) -> Path:
     """A folder of the installed ``train`` package as a filesystem path."""
     # A regular install (wheel or editable) is on the file system, so the Traversable is
     # a path; zip imports are not supported (the run-folder checks read real files).
-    return Path(str(resources.files("train").joinpath(sub)))
+    return Path(str(resources.files("tunnelflight.train").joinpath(sub)))
 
 
 def list_policies() -> list[str]:

@@ -26,8 +26,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from train import run_dir as rd
-from train.config import TrainConfig
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.config import TrainConfig
 
 BACKENDS = ("local", "ray")
 SEED_DIR = "seed_{}"
@@ -78,7 +78,7 @@ def seed_state(cfg: TrainConfig, run_dir: Path) -> str:
     if not (run_dir / rd.CONFIG).is_file():
         return "new"
     stored = TrainConfig.from_dict(rd.read_json(run_dir / rd.CONFIG, "run config"))
-    from train.trainer import RESUMABLE_OVERRIDES
+    from tunnelflight.train.trainer import RESUMABLE_OVERRIDES
 
     differ = sorted(f.name for f in dataclasses.fields(TrainConfig)
                     if f.name not in RESUMABLE_OVERRIDES and getattr(stored, f.name) != getattr(cfg, f.name))
@@ -98,7 +98,7 @@ def train_seed(job: SeedJob) -> dict:
     :return: ``{"seed", "run_dir", "action", "summary"}``, or ``{"seed", "run_dir",
         "error"}`` when training failed (the traceback's last lines).
     """
-    from train.trainer import RESUMABLE_OVERRIDES, start_or_resume, train
+    from tunnelflight.train.trainer import RESUMABLE_OVERRIDES, start_or_resume, train
 
     cfg = job.config
     run_dir = Path(job.run_dir)

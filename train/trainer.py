@@ -9,10 +9,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from train import run_dir as rd
-from train.callbacks import CheckpointCallback, EvalCallback, RolloutLogCallback
-from train.config import TrainConfig
-from train.envs import EVAL_SEED_OFFSET, make_env, make_vec_env
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.callbacks import CheckpointCallback, EvalCallback, RolloutLogCallback
+from tunnelflight.train.config import TrainConfig
+from tunnelflight.train.envs import EVAL_SEED_OFFSET, make_env, make_vec_env
 
 # Fields that may change when a run is resumed; anything else would make it another run.
 RESUMABLE_OVERRIDES = ("total_timesteps", "progress_bar", "device", "torch_threads")
@@ -73,7 +73,7 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
         )
         start_step = 0
     else:
-        from train.policy import load_model_files
+        from tunnelflight.train.policy import load_model_files
 
         start_step = int(rd.read_json(checkpoint / rd.META, "checkpoint meta")["num_timesteps"])
         # Fresh env seeds after a resume: replaying the first episodes again would bias it.
@@ -109,7 +109,7 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
     if not evaluator.history or evaluator.history[-1]["num_timesteps"] != steps:
         evaluator.evaluate_final(model)
     final = evaluator.history[-1]
-    from train.plot import learning_curve
+    from tunnelflight.train.plot import learning_curve
 
     learning_curve(run_dir, title=_title(cfg))
     summary = {
@@ -133,7 +133,7 @@ ALGO_NAMES = {"ppo": "PPO", "ppo_lag": "PPO-Lagrangian"}
 def algo_class(cfg: TrainConfig):
     """The SB3 algorithm class of ``cfg.algo``."""
     if cfg.algo == "ppo_lag":
-        from train.ppo_lag import PPOLagrangian
+        from tunnelflight.train.ppo_lag import PPOLagrangian
 
         return PPOLagrangian
     from stable_baselines3 import PPO

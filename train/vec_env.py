@@ -1,6 +1,6 @@
 """Training on the native batched TunnelFlight env through stable-baselines3's VecEnv API.
 
-    from train.vec_env import make_native_sb3_vec_env
+    from tunnelflight.train.vec_env import make_native_sb3_vec_env
     venv = make_native_sb3_vec_env(n_envs=64, env_kwargs={"task": "bounding"}, seed=0)
 
 Two layers:
