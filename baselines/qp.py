@@ -31,7 +31,7 @@ import time
 import numpy as np
 import piqp
 
-from baselines.problem import MPCProblem
+from tunnelflight.baselines.problem import MPCProblem
 
 try:  # optional: the fastest backend measured, chosen by "auto" when present
     import daqp

@@ -13,7 +13,7 @@ import time
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
-from baselines.problem import MPCProblem
+from tunnelflight.baselines.problem import MPCProblem
 
 
 class SLSQPSolver:
