@@ -314,7 +314,7 @@ def test_eval_without_the_learn_extra_runs_the_mpc_rows(tmp_path):
     fake.mkdir(parents=True)
     (fake / "__init__.py").write_text("raise ImportError('No module named stable_baselines3 (simulated)')\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(fake.parent), str(ROOT)])}
-    cmd = [sys.executable, "-m", "eval", "--cases", "case1", "--seeds", "1", "--steps", "10",
+    cmd = [sys.executable, "-m", "tunnelflight.eval", "--cases", "case1", "--seeds", "1", "--steps", "10",
            "--no-progress", "--workers", "1", "--no-figures", "--out", str(tmp_path / "out")]
     out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]

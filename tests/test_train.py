@@ -259,7 +259,7 @@ def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     env = {**os.environ, "PYTHONPATH": str(root)}
-    conf = subprocess.run([sys.executable, "-m", "train", "--print-hyperparams", "ppo_shield"],
+    conf = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--print-hyperparams", "ppo_shield"],
                           capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
     assert conf.returncode == 0 and Path(conf.stdout.strip()) == hyperparams_path("ppo_shield")
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "TunnelFlight-v0",

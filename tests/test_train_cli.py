@@ -109,16 +109,16 @@ def test_failed_start_folder_is_taken_over_and_malformed_files_refuse_resume(tmp
 def test_shipped_files_by_name_from_any_directory(tmp_path):
     """From a folder outside the repository: list and load the shipped policies by name,
     and find the rl-zoo3 hyperparameter files (the commands docs/training.md gives)."""
-    out = subprocess.run([sys.executable, "-m", "train", "--print-hyperparams", "ppo_shield"],
+    out = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--print-hyperparams", "ppo_shield"],
                          cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip())
     assert path.is_absolute() and path.name == "ppo_shield.yml" and "TunnelFlight-v0:" in path.read_text()
-    out = subprocess.run([sys.executable, "-m", "train", "--list-policies"], cwd=tmp_path, env=_env(),
+    out = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--list-policies"], cwd=tmp_path, env=_env(),
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "bounding_none\ttask=bounding\tshield=none" in out.stdout
     pytest.importorskip("stable_baselines3")
-    code = ("import train, numpy as np; names = train.list_policies(); print(names); "
+    code = ("import tunnelflight.train as train, numpy as np; names = train.list_policies(); print(names); "
             "p = train.load_policy('bounding_none'); env = p.make_env(); obs, _ = env.reset(seed=0); "
             "a, _ = p.predict(obs); print(p.config.task, a.shape)")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=_env(), capture_output=True,
@@ -151,7 +151,7 @@ def _no_learn_extra(tmp_path: Path) -> Path:
 
 def test_train_without_the_learn_extra_says_which_to_install(tmp_path):
     env = _env(_no_learn_extra(tmp_path))
-    run = [sys.executable, "-m", "train"]
+    run = [sys.executable, "-m", "tunnelflight.train"]
     out = subprocess.run(run + ["--run-dir", str(tmp_path / "r")], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
