@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from tunnelflight.baselines.model import simulate
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.geometry import level_half_extents_m
 from tunnel_env.layout import ObsLayout
+from tunnelflight.baselines.model import simulate
 
 
 def level_clearance(config: TunnelFlightConfig, pos: np.ndarray) -> np.ndarray:

@@ -6,12 +6,13 @@ import time
 
 import numpy as np
 
+from tunnel_env.config import TunnelFlightConfig
 from tunnelflight.baselines.fallback import braking_action, shifted_plan_is_safe
-from tunnelflight.baselines.presets import CONTROLLERS, SOLVERS, MPCParams
+from tunnelflight.baselines.names import CONTROLLERS, SOLVERS
+from tunnelflight.baselines.presets import MPCParams
 from tunnelflight.baselines.problem import MPCProblem
 from tunnelflight.baselines.qp import QPSolver
 from tunnelflight.baselines.slsqp import SLSQPSolver
-from tunnel_env.config import TunnelFlightConfig
 
 
 class MPCPolicy:

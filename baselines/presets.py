@@ -9,9 +9,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from tunnel_env.barriers import BarrierParams
-
-CONTROLLERS = ("naive_mpc", "mpc_hc", "mpc_cbf")
-SOLVERS = ("qp", "slsqp")
+from tunnelflight.baselines.names import CONTROLLERS, PRESETS, SOLVERS  # noqa: F401  (re-exported)
 
 
 @dataclass(frozen=True)
@@ -139,7 +137,7 @@ def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
     elif preset == "default":
         params = MPCParams(barrier=BarrierParams.default())
     else:
-        raise ValueError(f"preset must be 'paper', 'default' or an MPCParams, got {preset!r}")
+        raise ValueError(f"preset must be one of {PRESETS} or an MPCParams, got {preset!r}")
     if overrides:
         allowed = set(MPCParams.__dataclass_fields__)
         unknown = sorted(set(overrides) - allowed)

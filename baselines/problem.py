@@ -33,12 +33,12 @@ import math
 
 import numpy as np
 
-from tunnelflight.baselines.model import N_AXES, condensed_matrices
-from tunnelflight.baselines.presets import MPCParams
 from tunnel_env.barriers import SURFACE_NORMALS, barrier_kind, sphere_barrier, surface_barrier
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 from tunnel_env.shield import attitude_accel
+from tunnelflight.baselines.model import N_AXES, condensed_matrices
+from tunnelflight.baselines.presets import MPCParams
 
 CEILING = SURFACES.index("ceiling")
 

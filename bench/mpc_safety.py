@@ -19,8 +19,10 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
+from tunnel_env.config import HOVER_SURFACES as SURFACES
+from tunnelflight.baselines.names import CONTROLLERS
+
 DEFAULT_LEVELS = tuple(round(0.06 + 0.02 * i, 2) for i in range(12))  # 0.06 .. 0.28 m
-SURFACES = ("ground", "ceiling", "sidewall")
 
 
 def run_episode(job: tuple) -> dict:
@@ -95,7 +97,7 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=None, help="steps per episode (default 1000; Case II 150)")
     ap.add_argument("--levels", default=None, help="Case II commanded clearances, comma-separated (m)")
     ap.add_argument("--surfaces", default=",".join(SURFACES), help="Case II surfaces, comma-separated")
-    ap.add_argument("--controller", default="mpc_cbf", choices=("naive_mpc", "mpc_hc", "mpc_cbf"))
+    ap.add_argument("--controller", default="mpc_cbf", choices=CONTROLLERS)
     ap.add_argument("--preset", default="default", choices=("default", "paper"))
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)

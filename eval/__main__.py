@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tunnelflight.baselines.names import CONTROLLERS
 from tunnelflight.eval import protocols, tables
 from tunnelflight.eval.backends import BACKENDS, run_jobs
 from tunnelflight.eval.policies import LEARN_EXTRA, import_target
@@ -31,7 +32,7 @@ from tunnelflight.eval.runner import learned_tasks
 from tunnelflight.eval.specs import SHIPPED_LEARNED, ControllerSpec
 from tunnelflight.train.run_dir import CheckpointError
 
-PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
+PAPER_SET = CONTROLLERS
 FULL_SET = PAPER_SET + ("mpc_cbf@paper",)
 QUICK_HOVER_GRID_M = (0.6, 0.4, 0.3, 0.2, 0.1, 0.05)
 

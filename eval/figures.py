@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tunnel_env.config import HOVER_SURFACES
 from tunnelflight.eval.paper import PAPER_CONTROLLERS, TABLE_III
 
 DPI = 64  # small PNGs: they are committed under docs/figures/
@@ -131,7 +132,7 @@ def fig_case2_bars(rows: Sequence[dict], controllers: Sequence[str], path: Path,
     from tunnelflight.eval.metrics import mean_ci95
 
     plt = _plt()
-    surfaces = ("ground", "ceiling", "sidewall")
+    surfaces = HOVER_SURFACES
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), sharey=True)
     for ax, surf in zip(axes, surfaces, strict=True):
         labels, means, errs, colors, seeds = [], [], [], [], []

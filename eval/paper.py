@@ -7,7 +7,9 @@ written as sums but their magnitudes say per-step means (see ``eval.metrics``).
 
 from __future__ import annotations
 
-PAPER_CONTROLLERS = ("naive_mpc", "mpc_hc", "mpc_cbf")
+from tunnelflight.baselines.names import CONTROLLERS
+
+PAPER_CONTROLLERS = CONTROLLERS  # Table III's columns are the three scripted controllers
 
 # (task, metric) -> {controller: value}
 TABLE_III: dict[tuple[str, str], dict[str, float | bool]] = {

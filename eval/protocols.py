@@ -35,12 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tunnel_env.config import HOVER_SURFACES
 from tunnelflight.eval import metrics
 from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 CASES = ("case1", "case2", "case3")
 CASE_TASK = {"case1": "bounding", "case2": "hover", "case3": "proximity"}
-HOVER_SURFACES = ("ground", "ceiling", "sidewall")
 
 # Case II assumptions (not in the paper; see docs/evaluation.md):
 # grid from 0.60 m (2.5 x the paper's 2R unsafe distance, above every value in Table III)

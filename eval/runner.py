@@ -11,10 +11,10 @@ import time
 
 import numpy as np
 
+from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
 from tunnelflight.eval import metrics
 from tunnelflight.eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
 from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
-from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
 
 # Summary fields that measure wall-clock time: they differ between runs and backends.
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")

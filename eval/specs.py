@@ -22,11 +22,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-SCRIPTED = ("naive_mpc", "mpc_hc", "mpc_cbf")
+from tunnelflight.baselines.names import CONTROLLERS as SCRIPTED
+from tunnelflight.baselines.names import PRESETS, SOLVERS
+
 SHIPPED_LEARNED = ("ppo", "ppo_shield")
 OUTSIDE = ("import", "object")  # a policy named by module:attr, or handed over in-process
-SOLVERS = ("qp", "slsqp")
-PRESETS = ("default", "paper")
 
 
 @dataclass(frozen=True)

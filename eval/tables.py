@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tunnel_env.config import HOVER_SURFACES
 from tunnelflight.eval.metrics import mean_ci95
 from tunnelflight.eval.paper import PAPER_CONTROLLERS, TABLE_III
 
@@ -243,7 +244,7 @@ def sensitivity_table(rows: Sequence[dict], controllers: Sequence[str], tols_m: 
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = ["stable", *(f"tol_{t:g}" for t in tols_m)]
     for ctrl in controllers:
-        for surf in ("ground", "ceiling", "sidewall"):
+        for surf in HOVER_SURFACES:
             sel = [r for r in rows if r["controller"] == ctrl and r["surface"] == surf]
             if not sel:
                 continue

@@ -13,7 +13,14 @@ import pytest
 
 pytest.importorskip("rliable")
 
-from tunnelflight.eval.aggregate import aggregate_rows, expand_run_dirs, iqm, iqm_ci, main, score_matrix  # noqa: E402
+from tunnelflight.eval.aggregate import (  # noqa: E402
+    aggregate_rows,
+    expand_run_dirs,
+    iqm,
+    iqm_ci,
+    main,
+    score_matrix,
+)
 
 SHIPPED = Path(__file__).resolve().parents[1] / "train" / "policies" / "bounding_none"
 

@@ -396,9 +396,9 @@ def test_csv_and_json_writers(tmp_path):
 
 # ---- the runner on short real episodes -------------------------------------------------------
 def test_case1_reports_tracking_error_against_the_projected_reference():
+    from tunnel_env.config import TunnelFlightConfig
     from tunnelflight.eval.metrics import project_into_ball_m
     from tunnelflight.eval.runner import run_episode
-    from tunnel_env.config import TunnelFlightConfig
 
     (job,) = protocols.episode_jobs("case1", [ControllerSpec("naive_mpc")], [0], 60, record_seed=0)
     res = run_episode(job)

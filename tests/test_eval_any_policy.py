@@ -71,8 +71,8 @@ def test_evaluate_callable_and_predict_object_agree():
 
 def test_evaluate_object_equals_the_builtin_controller():
     """An MPC handed over as an object scores exactly what its built-in name scores."""
-    from tunnelflight import baselines
     from tunnel_env.config import TunnelFlightConfig
+    from tunnelflight import baselines
 
     mpc = baselines.make_policy("mpc_cbf", TunnelFlightConfig.from_kwargs(task="bounding", randomize=False))
     mine = tf_eval.evaluate(mpc, cases=("case1",), seeds=2, steps=20, label="mine")

@@ -7,14 +7,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tunnel_env.barriers import sphere_barrier, surface_barrier
+from tunnel_env.config import TunnelFlightConfig
+from tunnel_env.layout import ObsLayout
 from tunnelflight.baselines import make_policy
 from tunnelflight.baselines.model import condensed_matrices, simulate
 from tunnelflight.baselines.model_sim import level_clearance, make_obs, step
 from tunnelflight.baselines.presets import get_preset
 from tunnelflight.baselines.problem import MPCProblem
-from tunnel_env.barriers import sphere_barrier, surface_barrier
-from tunnel_env.config import TunnelFlightConfig
-from tunnel_env.layout import ObsLayout
 
 DT = 0.1
 CFG_I = TunnelFlightConfig(task="bounding")

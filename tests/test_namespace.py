@@ -9,10 +9,10 @@ import ast
 import os
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPPED = {"baselines": "tunnelflight.baselines", "train": "tunnelflight.train",

@@ -13,7 +13,14 @@ pytest.importorskip("stable_baselines3")
 from tunnelflight.train import run_dir as rd  # noqa: E402
 from tunnelflight.train.__main__ import main  # noqa: E402
 from tunnelflight.train.config import TrainConfig  # noqa: E402
-from tunnelflight.train.sweep import SeedJob, parse_seeds, seed_run_dir, seed_state, sweep_jobs, train_seed  # noqa: E402
+from tunnelflight.train.sweep import (  # noqa: E402
+    SeedJob,
+    parse_seeds,
+    seed_run_dir,
+    seed_state,
+    sweep_jobs,
+    train_seed,
+)
 
 FAST = ["--env-id", "Pendulum-v1", "--n-envs", "2", "--n-steps", "128", "--batch-size", "128",
         "--n-epochs", "1", "--eval-freq", "512", "--checkpoint-freq", "256",
