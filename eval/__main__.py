@@ -400,16 +400,13 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
 def _warm_kernels() -> None:
     """Load (first use: compile and cache) the simulator and shield kernels once, before the
     workers start, so that they load the cache instead of each compiling; say so on stderr."""
-    import gymnasium as gym
-
-    import tunnel_env  # noqa: F401
-    from tunnel_env.shield import CBFShield
+    from tunnelflight.train.envs import build_env
 
     print("python -m eval: loading the compiled kernels (the first run compiles them, up to "
           "a minute)...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     for task in ("bounding", "proximity"):
-        env = CBFShield(gym.make("TunnelFlight-v0", task=task))
+        env = build_env(shield=True, task=task)
         env.reset(seed=0)
         env.step(env.action_space.sample())
         env.close()

@@ -314,11 +314,9 @@ def _sb3_model(zip_path: Path, algo: str | None, spaces, trust_pickle: bool):
 
 def _spaces(task: str, env_kwargs: dict):
     """Observation and action space of the TunnelFlight task the model will fly."""
-    import gymnasium as gym
+    from tunnelflight.train.envs import build_env
 
-    import tunnel_env  # noqa: F401
-
-    env = gym.make("TunnelFlight-v0", task=task, **env_kwargs)
+    env = build_env(task=task, **env_kwargs)
     try:
         return env.observation_space, env.action_space
     finally:

@@ -22,19 +22,26 @@ TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms
 TRACE_FIELDS = ("pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "cost")
 
 
-def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
-    """The benchmark env for a job, behind the CBF shield when asked."""
-    import gymnasium as gym
+def controller_and_env(spec: ControllerSpec, kwargs: dict, max_episode_steps: int, policy=None):
+    """(env, policy, shielded) for one controller on ``TunnelFlight-v0`` with ``kwargs``:
+    episodes and videos build them here, the env through ``tunnelflight.train.envs.build_env``
+    (penalty 0: at deployment the shield only filters actions).
 
-    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+    :param policy: the in-process policy of an ``object`` controller.
+    """
+    from tunnelflight.train.envs import build_env
 
-    env = gym.make("TunnelFlight-v0", max_episode_steps=max_episode_steps, **kwargs)
-    if shield:
-        from tunnel_env.shield import CBFShield
+    if spec.scripted:
+        from tunnelflight import baselines
 
-        # penalty 0: at deployment the shield only filters actions, it does not reshape reward
-        env = CBFShield(env, penalty=0.0)
-    return env
+        env = build_env(shield=spec.shield, max_episode_steps=max_episode_steps, **kwargs)
+        policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
+                                       solver=spec.solver)
+        return env, policy, spec.shield
+    policy, shield, run_kwargs = load_controller(spec, kwargs.get("task", "bounding"), policy)
+    # the run's own env keywords (e.g. lookahead_steps) fix its observation size
+    kwargs = {**run_kwargs, **kwargs, "randomize": False}
+    return build_env(shield=shield, max_episode_steps=max_episode_steps, **kwargs), policy, shield
 
 
 def shipped_policy_name(name: str, task: str) -> str:
@@ -94,21 +101,7 @@ def run_episode(job: EpisodeJob, policy=None) -> dict:
 
     :param policy: the in-process policy of an ``object`` controller (see eval.evaluate).
     """
-    spec = job.controller
-    kwargs = job.kwargs
-    task = kwargs.get("task", "bounding")
-    if spec.scripted:
-        from tunnelflight import baselines
-
-        env = make_env(kwargs, job.max_episode_steps, spec.shield)
-        policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
-                                       solver=spec.solver)
-        shield = spec.shield
-    else:
-        policy, shield, run_kwargs = load_controller(spec, task, policy)
-        # the run's own env keywords (e.g. lookahead_steps) fix its observation size
-        kwargs = {**run_kwargs, **kwargs, "randomize": False}
-        env = make_env(kwargs, job.max_episode_steps, shield)
+    env, policy, shield = controller_and_env(job.controller, job.kwargs, job.max_episode_steps, policy)
     try:
         return _fly(env, policy, job, shield)
     finally:

@@ -20,7 +20,7 @@ import os
 import sys
 from pathlib import Path
 
-from tunnelflight.eval.runner import load_controller, make_env
+from tunnelflight.eval.runner import controller_and_env
 from tunnelflight.eval.specs import ControllerSpec
 
 TASKS = ("bounding", "hover", "proximity")
@@ -93,16 +93,7 @@ def _policy_and_env(spec: ControllerSpec, task: str, env_kwargs: dict, steps: in
     """The env (rgb_array, behind the shield when asked) and the controller, built as
     ``eval.runner`` builds them for an episode."""
     kwargs = {**env_kwargs, "task": task, "randomize": False, "render_mode": "rgb_array"}
-    if spec.scripted:
-        from tunnelflight import baselines
-
-        env = make_env(kwargs, steps, spec.shield)
-        policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
-                                       solver=spec.solver)
-        return env, policy
-    policy, shield, run_kwargs = load_controller(spec, task)
-    kwargs = {**run_kwargs, **kwargs}
-    env = make_env(kwargs, steps, shield)
+    env, policy, _ = controller_and_env(spec, kwargs, steps)
     return env, policy
 
 

@@ -40,20 +40,34 @@ def shielded(cfg: TrainConfig, training: bool) -> bool:
     return cfg.shield == "train" or not training
 
 
+def build_env(env_id: str = "TunnelFlight-v0", shield: bool = False, shield_penalty: float = 0.0,
+              **make_kwargs) -> gym.Env:
+    """``gym.make(env_id, **make_kwargs)``, behind the CBF shield when ``shield``: the one
+    place a single env is built (training, evaluation, videos, shipped policies).
+
+    :param shield_penalty: reward penalty per unit of shield correction; 0 at deployment,
+        where the shield only filters actions.
+    """
+    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+
+    env = gym.make(env_id, **make_kwargs)
+    if shield:
+        from tunnel_env.shield import CBFShield
+
+        env = CBFShield(env, penalty=shield_penalty)
+    return env
+
+
 def make_env(cfg: TrainConfig, training: bool, monitor: bool = True, **overrides) -> gym.Env:
-    """One environment as the run uses it.
+    """One environment as the run uses it (``build_env`` with the run's keywords).
 
     :param training: the learning env (randomised, penalty) or the evaluation env.
     :param monitor: add SB3's Monitor (episode return, length and, for TunnelFlight, cost).
     :param overrides: extra ``gym.make`` keywords on top of the run's (e.g. ``render_mode``).
     """
-    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
-
-    env = gym.make(cfg.env_id, **{**env_kwargs(cfg, training), **overrides})
-    if shielded(cfg, training):
-        from tunnel_env.shield import CBFShield
-
-        env = CBFShield(env, penalty=cfg.shield_penalty if training else 0.0)
+    env = build_env(cfg.env_id, shield=shielded(cfg, training),
+                    shield_penalty=cfg.shield_penalty if training else 0.0,
+                    **{**env_kwargs(cfg, training), **overrides})
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 

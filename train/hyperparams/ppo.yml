@@ -1,21 +1,21 @@
-# rl-zoo3 hyperparameters for TunnelFlight-v0, the same values as train.config.TrainConfig's
-# defaults (python -m train), so both clients train the same PPO.
+# rl-zoo3 hyperparameters for TunnelFlight-v0: TrainConfig's defaults (tunnelflight-train),
+# written by python -m tunnelflight.train.zoo --write; do not edit by hand.
 #
 #   python -m rl_zoo3.train --algo ppo --env TunnelFlight-v0 --gym-packages tunnel_env \
-#       --conf-file train/hyperparams/ppo.yml --env-kwargs task:"'bounding'" randomize:True
+#       --conf-file $(tunnelflight-train --print-hyperparams ppo) --env-kwargs task:"'bounding'" randomize:True
 #
-# With the CBF shield in the loop use ppo_shield.yml (same values plus env_wrapper).
+# With the CBF shield in the loop use ppo_shield.yml (the same values plus env_wrapper).
 TunnelFlight-v0:
   n_envs: 32
-  n_timesteps: !!float 3e5
+  n_timesteps: 200000
   policy: 'MlpPolicy'
   normalize: true
   n_steps: 64
   batch_size: 512
   n_epochs: 10
-  learning_rate: !!float 6e-4
-  gamma: 0.99
-  gae_lambda: 0.95
-  clip_range: 0.2
-  ent_coef: 0.0
-  policy_kwargs: "dict(net_arch=[64, 64])"
+  learning_rate: !!float 0.0006
+  gamma: !!float 0.99
+  gae_lambda: !!float 0.95
+  clip_range: !!float 0.2
+  ent_coef: !!float 0
+  policy_kwargs: 'dict(net_arch=[64, 64])'
