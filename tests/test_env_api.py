@@ -6,7 +6,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
 from tunnel_env.config import SURFACES
@@ -29,10 +28,16 @@ INFO_KEYS = {
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
 @pytest.mark.parametrize("kwargs", TASK_KWARGS)
-def test_gymnasium_and_sb3_checkers_pass(kwargs):
-    env = gym.make("TunnelFlight-v0", **kwargs)
-    check_env(env.unwrapped, skip_render_check=True)
-    sb3_check_env(env.unwrapped, warn=False)
+def test_gymnasium_checker_passes(kwargs):
+    check_env(gym.make("TunnelFlight-v0", **kwargs).unwrapped, skip_render_check=True)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("kwargs", TASK_KWARGS)
+def test_sb3_checker_passes(kwargs):
+    """stable-baselines3's own checker (the learn extra; skipped without it)."""
+    env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env_checker.check_env(gym.make("TunnelFlight-v0", **kwargs).unwrapped, warn=False)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
