@@ -31,7 +31,7 @@ class MPCPolicy:
 
     :param config: the environment's config (``env.unwrapped.config``).
     :param controller: "naive_mpc", "mpc_hc" or "mpc_cbf".
-    :param params: MPC parameters (see baselines.presets).
+    :param params: MPC parameters (see tunnelflight.baselines.presets).
     :param solver: "qp" (PIQP fast path) or "slsqp" (SciPy, the paper's path).
     :param record: keep per-solve diagnostics (True) or only the last one.
     """

@@ -32,7 +32,7 @@ class MPCParams:
     :param slack_linear: linear penalty per unit slack of a safety row (exact penalty).
     :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
     :param qp_backend: QP path backend: "auto" (DAQP when installed, else PIQP),
-        "daqp", "piqp" (dense) or "piqp_sparse"; see baselines.qp.
+        "daqp", "piqp" (dense) or "piqp_sparse"; see tunnelflight.baselines.qp.
     :param daqp_rho_soft: DAQP backend: soft-row slack penalty |s|^2 / rho (> 0).
         The PIQP backends use slack_linear and slack_quadratic instead. 1e-8: row violations
         below ~1e-8 x multiplier when the rows can be met (1e-6, DAQP's default, left 1e-5).

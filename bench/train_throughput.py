@@ -14,7 +14,7 @@ and the median over rounds of paired ratios. Models:
 * ``old default``: ``TrainConfig(vec_env="dummy", n_envs=8, n_steps=256, batch_size=256)``,
   the pre-native training path (FreshInfoDummyVecEnv of single envs);
 * ``new default``: ``TrainConfig()`` (the native vector env through
-  ``train.vec_env.TunnelFlightSB3VecEnv``, the current n_envs / n_steps / batch_size);
+  ``tunnelflight.train.vec_env.TunnelFlightSB3VecEnv``, the current n_envs / n_steps / batch_size);
 * ``new default + shield``: the same with ``shield="train"`` (``CBFShieldVector``);
 * ``zero-cost``: the same PPO configuration on ``ZeroCostVecEnv`` (same observation and
   action shapes and n_envs, no simulation): PPO's own ceiling. Target: the shielded
@@ -24,11 +24,11 @@ and the median over rounds of paired ratios. Models:
   ``CBFShield``), which separates what the rollout shape buys from what the native env
   and the batched shield buy.
 
-``--pendulum`` (Part 1): PPO (the same hyperparameters, ``train.config.TrainConfig`` defaults: 8 envs,
+``--pendulum`` (Part 1): PPO (the same hyperparameters, ``tunnelflight.train.config.TrainConfig`` defaults: 8 envs,
 n_steps 256, batch 256, 10 epochs, MLP 64x64, VecNormalize) learns ``--steps`` env steps
 on each env, alternating Pendulum / TunnelFlight ``--repeats`` times in the same
 process; reported: median steps/s of each and the ratio (target >= 0.8). The vec env is
-the training one (``train.envs.make_vec_env``); ``--also-plain-dummy`` adds, in the same
+the training one (``tunnelflight.train.envs.make_vec_env``); ``--also-plain-dummy`` adds, in the same
 alternation, both envs on SB3's plain ``DummyVecEnv`` (which deep-copies every info each
 step), to measure what ``FreshInfoDummyVecEnv`` saves; ``--ab-rounds N`` measures the
 same with less noise from a shared machine: four models built once (each env on each vec

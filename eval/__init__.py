@@ -2,7 +2,7 @@
 
     python -m eval --quick          # a few seeds, prints the Markdown table
     python -m eval --out results/   # full run: table, CSV, JSON, figures
-    import eval; rows = eval.evaluate(policy, cases=("case1",), seeds=3)   # any policy
+    import tunnelflight.eval; rows = tunnelflight.eval.evaluate(policy, cases=("case1",), seeds=3)   # any policy
 """
 
 from tunnelflight.eval.api import evaluate

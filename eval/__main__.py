@@ -9,9 +9,9 @@
 Any policy: ``module:attr`` (a policy object with predict, a callable obs -> action or
 a zero-argument factory), ``run=PATH`` (a python -m train run, an rl-zoo3 run folder or
 a plain SB3 zip; --trust-pickle to read pickled statistics), or in Python
-``eval.evaluate(policy, cases=..., seeds=...)``. The protocols and metric definitions
-are in the installed modules' docs: python -m pydoc eval.protocols (and eval.metrics,
-eval.policies). The learned rows need the learn extra (pip install 'tunnelflight[learn]');
+``tunnelflight.eval.evaluate(policy, cases=..., seeds=...)``. The protocols and metric definitions
+are in the installed modules' docs: python -m pydoc tunnelflight.eval.protocols (and tunnelflight.eval.metrics,
+tunnelflight.eval.policies). The learned rows need the learn extra (pip install 'tunnelflight[learn]');
 without it they are skipped and the MPC rows run.
 """
 
@@ -342,7 +342,7 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
         "the grid failed in the others); `search ended`: where the walk down the grid met "
         "contact (envelope clearance). Case III: whole-episode metrics and the same over the "
         "common horizon (per seed, the steps up to the first collision of any compared "
-        "controller). c_e and c_s are per-step means (python -m pydoc eval.metrics). Paper columns: "
+        "controller). c_e and c_s are per-step means (python -m pydoc tunnelflight.eval.metrics). Paper columns: "
         "Table III as printed, only on rows that measure what it printed.\n"
     )
     notes = "".join(f"\nskipped: {n}" for n in res["skipped"])

@@ -1,12 +1,12 @@
-"""``eval.evaluate``: the benchmark's protocols on any policy, from Python.
+"""``tunnelflight.eval.evaluate``: the benchmark's protocols on any policy, from Python.
 
-    import eval
-    rows = eval.evaluate(lambda obs: np.zeros(4, np.float32), cases=("case1",), seeds=3)
-    rows = eval.evaluate(my_sb3_model, cases=("case3",), seeds=range(10), label="mine")
-    rows = eval.evaluate("mypkg.mymod:policy", backend="local")   # imported in each worker
+    import tunnelflight.eval
+    rows = tunnelflight.eval.evaluate(lambda obs: np.zeros(4, np.float32), cases=("case1",), seeds=3)
+    rows = tunnelflight.eval.evaluate(my_sb3_model, cases=("case3",), seeds=range(10), label="mine")
+    rows = tunnelflight.eval.evaluate("mypkg.mymod:policy", backend="local")   # imported in each worker
 
 The rows are the per-episode summaries (Case I/III) and per-search summaries (Case II)
-that ``python -m eval`` tabulates; ``eval.tables.aggregate`` and ``markdown_table``
+that ``python -m eval`` tabulates; ``tunnelflight.eval.tables.aggregate`` and ``markdown_table``
 turn them into its table.
 """
 

@@ -1,8 +1,8 @@
 """Where jobs run: in this process, in local worker processes, or on a Ray cluster.
 
-Every backend calls ``eval.runner.run_job`` on the same picklable jobs and returns the
+Every backend calls ``tunnelflight.eval.runner.run_job`` on the same picklable jobs and returns the
 results in job order, so the same seeds give the same numbers everywhere (wall-clock
-timing fields aside, see ``eval.runner.TIMING_FIELDS``).
+timing fields aside, see ``tunnelflight.eval.runner.TIMING_FIELDS``).
 
 - ``serial``: one process, no pickling (debugging, tests).
 - ``local`` (default): ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``

@@ -2,7 +2,7 @@
 
 Values exactly as printed. "Maintain boundary" and "collision" are booleans; Case II
 entries are minimum safe hover distances in metres. The paper's c_e and c_s are
-written as sums but their magnitudes say per-step means (see ``eval.metrics``).
+written as sums but their magnitudes say per-step means (see ``tunnelflight.eval.metrics``).
 """
 
 from __future__ import annotations

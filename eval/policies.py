@@ -8,13 +8,13 @@ the policy of a ``ControllerSpec`` inside a worker:
 
 - ``module:attr``: the attribute is imported; a policy object (it has ``predict``), a
   callable taking one observation, or a zero-argument factory returning either;
-- ``run=PATH``: a folder written by ``python -m train`` (``train.load_policy``), an
+- ``run=PATH``: a folder written by ``python -m train`` (``tunnelflight.train.load_policy``), an
   rl-zoo3 run folder (``<log>/ppo/TunnelFlight-v0_1``, its ``args.yml`` says the env,
   task and algorithm, its ``config.yml`` the CBF shield wrapper) or a plain SB3 model
   zip, with VecNormalize statistics beside it as ``vecnormalize.json`` (data) or
   ``vecnormalize.pkl`` (a pickle, read only with ``trust_pickle``).
 
-SB3 zips are read with every pickled entry replaced (``train.sb3_files``) unless
+SB3 zips are read with every pickled entry replaced (``tunnelflight.train.sb3_files``) unless
 ``trust_pickle`` is set; the rl-zoo3 YAML files are read with a safe YAML loader that
 knows only the ``OrderedDict`` tag rl-zoo3 writes.
 """

@@ -294,7 +294,7 @@ def common_horizon_summary(trace: dict, horizon: int, unsafe_clearance_m: float)
     """Case III metrics over the first ``horizon`` steps of one episode's trace.
 
     :param trace: per-step arrays ``pos_m``, ``ref_pos_m``, ``accel_cmd``, ``clearance_m``
-        and ``cost`` (``eval.runner`` keeps them for Case III).
+        and ``cost`` (``tunnelflight.eval.runner`` keeps them for Case III).
     :param horizon: steps to keep, 1 .. len(trace).
     :return: ``common_horizon_steps`` and ``common_<field>`` for ``COMMON_HORIZON_FIELDS``.
     """

@@ -1,7 +1,7 @@
 """Run one job inside a worker: build the env and the controller, fly, measure.
 
 ``run_job(job)`` is the one function every backend calls; it takes a picklable spec
-(``eval.specs``) and returns plain Python data (dicts of floats, bools, strings and,
+(``tunnelflight.eval.specs``) and returns plain Python data (dicts of floats, bools, strings and,
 when recorded, NumPy arrays), so results cross process and Ray boundaries unchanged.
 """
 
@@ -18,7 +18,7 @@ from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 # Summary fields that measure wall-clock time: they differ between runs and backends.
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")
-# Per-step arrays a Case III job keeps for the common-horizon metrics (eval.protocols).
+# Per-step arrays a Case III job keeps for the common-horizon metrics (tunnelflight.eval.protocols).
 TRACE_FIELDS = ("pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "cost")
 
 
@@ -62,7 +62,7 @@ def shipped_policy_name(name: str, task: str) -> str:
 
 
 def learned_tasks(spec: ControllerSpec) -> set[str]:
-    """Tasks a controller has a policy for (a run is trained on one task; see eval.policies)."""
+    """Tasks a controller has a policy for (a run is trained on one task; see tunnelflight.eval.policies)."""
     from tunnelflight.eval.policies import tasks
 
     return set(tasks(spec))
@@ -78,7 +78,7 @@ def load_controller(spec: ControllerSpec, task: str, policy=None):
     if spec.name == "object":
         if policy is None:
             raise ValueError(f"controller {spec.label!r} is an in-process policy object; a worker "
-                             "cannot rebuild it (pass it to eval.evaluate, or name it module:attr)")
+                             "cannot rebuild it (pass it to tunnelflight.eval.evaluate, or name it module:attr)")
         return policies.as_policy(policy), spec.shield, {}
     if spec.name == "import":
         return policies.import_target(spec.target), spec.shield, {}
@@ -99,7 +99,7 @@ def load_controller(spec: ControllerSpec, task: str, policy=None):
 def run_episode(job: EpisodeJob, policy=None) -> dict:
     """Fly one episode; return ``{"summary": {...}, "arrays": {...} | None}``.
 
-    :param policy: the in-process policy of an ``object`` controller (see eval.evaluate).
+    :param policy: the in-process policy of an ``object`` controller (see tunnelflight.eval.evaluate).
     """
     env, policy, shield = controller_and_env(job.controller, job.kwargs, job.max_episode_steps, policy)
     try:
@@ -159,7 +159,7 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
 
 def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: str | None,
               collision_surface: str | None, steps: int) -> dict:
-    """Episode summary from per-step arrays (all metrics from ``eval.metrics``)."""
+    """Episode summary from per-step arrays (all metrics from ``tunnelflight.eval.metrics``)."""
     kw = job.kwargs
     task = kw.get("task", "bounding")
     pos, ref, u = arrays["pos_m"], arrays["ref_pos_m"], arrays["accel_cmd"]
@@ -226,7 +226,7 @@ def run_hover_search(job: HoverSearchJob, policy=None) -> dict:
     The top of the grid is the reference hover (proximity effects negligible there).
     Every level flies the same seed, so the same wind; each level is judged by the
     primary rule (stable hover without contact) and the secondary one (within ``tol_m``
-    of the reference hover); see ``eval.protocols``.
+    of the reference hover); see ``tunnelflight.eval.protocols``.
     """
     levels: list[dict] = []
     baseline: list[np.ndarray] = []

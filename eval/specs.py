@@ -1,21 +1,21 @@
 """Picklable descriptions of what to run: a controller, and one job for a worker.
 
 Specs hold only names and keyword values, so they cross process and Ray boundaries;
-the env and the controller are built inside the worker (``eval.runner``).
+the env and the controller are built inside the worker (``tunnelflight.eval.runner``).
 
 Controller text syntax (the CLI's ``--controllers``)::
 
-    naive_mpc | mpc_hc | mpc_cbf        scripted MPC (baselines.make_policy)
+    naive_mpc | mpc_hc | mpc_cbf        scripted MPC (tunnelflight.baselines.make_policy)
     mpc_cbf:slsqp                       ... with the paper's SciPy SLSQP solver (default qp)
     mpc_cbf@paper                       ... with the paper's printed CBF parameters
     ppo | ppo_shield                    a learned policy shipped with the train package
     run=PATH                            a python -m train run folder, an rl-zoo3 run folder
-                                        or a plain SB3 model zip (eval.policies)
+                                        or a plain SB3 model zip (tunnelflight.eval.policies)
     module.path:attr                    any policy object, callable obs -> action or
                                         zero-argument factory, imported in the worker
     <any of the above>+shield           wrapped in the CBF shield at deployment
 
-(``object`` specs stand for a policy object handed to ``eval.evaluate`` in-process.)
+(``object`` specs stand for a policy object handed to ``tunnelflight.eval.evaluate`` in-process.)
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ class EpisodeJob:
     :param case: protocol name for tables (``case1``, ``case3``, or ``case2``).
     :param steady_fraction: tail share of the episode for the steady-state error, (0, 1].
     :param trace: return the per-step arrays the Case III common-horizon metrics need
-        (``eval.protocols.add_common_horizon`` consumes and drops them).
+        (``tunnelflight.eval.protocols.add_common_horizon`` consumes and drops them).
     """
 
     controller: ControllerSpec

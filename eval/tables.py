@@ -1,7 +1,7 @@
 """Aggregate per-episode summaries over seeds and write the Markdown table, CSV and JSON.
 
 Numbers are "mean ± half-width of the 95 % confidence interval" over seeds (Student t;
-``eval.metrics.mean_ci95``). Booleans (maintain boundary, collision) are reported as
+``tunnelflight.eval.metrics.mean_ci95``). Booleans (maintain boundary, collision) are reported as
 the share of seeds, e.g. ``yes 10/10``; how the Case II walks ended as text
 ("collided at 0.06 m"). The paper's Table III values sit in their own columns on the
 right, only on the rows that measure what the paper printed. ``sensitivity`` re-applies

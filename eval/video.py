@@ -91,7 +91,7 @@ def _writer_module():
 
 def _policy_and_env(spec: ControllerSpec, task: str, env_kwargs: dict, steps: int):
     """The env (rgb_array, behind the shield when asked) and the controller, built as
-    ``eval.runner`` builds them for an episode."""
+    ``tunnelflight.eval.runner`` builds them for an episode."""
     kwargs = {**env_kwargs, "task": task, "randomize": False, "render_mode": "rgb_array"}
     env, policy, _ = controller_and_env(spec, kwargs, steps)
     return env, policy

@@ -29,14 +29,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m train",
         description="PPO (stable-baselines3) on TunnelFlight, with or without the CBF shield. "
                     f"Training needs the learn extra ({LEARN_EXTRA}). The run folder's layout "
-                    "and the training setup: python -m pydoc train.run_dir, train.config.",
+                    "and the training setup: python -m pydoc tunnelflight.train.run_dir, tunnelflight.train.config.",
     )
     parser.add_argument("--run-dir", default=None,
                         help="run directory (created; must not hold a run unless --resume); "
                              "required to train")
     parser.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
     parser.add_argument("--list-policies", action="store_true",
-                        help="print the shipped policies (train.load_policy(name)) and exit")
+                        help="print the shipped policies (tunnelflight.train.load_policy(name)) and exit")
     parser.add_argument("--print-hyperparams", metavar="NAME", default=None,
                         help="print the path of the shipped rl-zoo3 hyperparameter file NAME "
                              "(ppo, ppo_shield) and exit, e.g. for --conf-file")

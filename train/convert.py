@@ -33,7 +33,7 @@ def _unpickle_vecnorm(data: bytes, where: str):
 
 
 def convert_pickle_file(path: Path) -> Path:
-    """``<name>.pkl`` -> ``<name>.json`` beside it (statistics only, see train.normstats)."""
+    """``<name>.pkl`` -> ``<name>.json`` beside it (statistics only, see tunnelflight.train.normstats)."""
     out = path.with_suffix(".json")
     rd.atomic_write_bytes(out, rd.vecnorm_bytes(_unpickle_vecnorm(path.read_bytes(), str(path))))
     return out

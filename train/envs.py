@@ -2,7 +2,7 @@
 
 Training envs (``make_vec_env``), by ``cfg.vec_env``:
 
-* ``native`` (the default for TunnelFlight): ``train.vec_env.TunnelFlightSB3VecEnv`` over
+* ``native`` (the default for TunnelFlight): ``tunnelflight.train.vec_env.TunnelFlightSB3VecEnv`` over
   the batched ``TunnelFlightVectorEnv`` (+ ``CBFShieldVector`` when ``shield == "train"``),
   returning exactly what the dummy path returns for the same seeds, several times faster.
 * ``dummy`` (the only choice for other Gymnasium ids): ``gym.make`` (+ ``CBFShield``) +

@@ -8,7 +8,7 @@
 
 ``predict`` takes raw observations (one or a batch) and applies the run's saved
 VecNormalize observation statistics itself, so callers never touch VecNormalize.
-Loading unpickles nothing that can run code (``train.sb3_files``, ``train.normstats``).
+Loading unpickles nothing that can run code (``tunnelflight.train.sb3_files``, ``tunnelflight.train.normstats``).
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def resolve_run_dir(run_dir: str | os.PathLike) -> Path:
 def load_policy(run_dir: str | os.PathLike, checkpoint: str | None = None, device: str = "cpu") -> TrainedPolicy:
     """Load a run's final policy (or one of its checkpoints).
 
-    :param run_dir: a shipped policy's name (``train.list_policies()``) or a run directory
+    :param run_dir: a shipped policy's name (``tunnelflight.train.list_policies()``) or a run directory
         written by ``python -m train``.
     :param checkpoint: None for the final ``model.zip``; ``"latest"`` or a checkpoint folder path.
     :raises CheckpointError: missing or corrupt files, with the path in the message.
@@ -113,10 +113,10 @@ def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu", a
 
     Nothing is unpickled but tensors (``torch.load(weights_only=True)``): the spaces
     come from meta.json, the statistics from vecnormalize.json, and every pickled entry
-    of the model zip is replaced (``train.sb3_files``).
+    of the model zip is replaced (``tunnelflight.train.sb3_files``).
 
     :param env: optional env (or VecEnv) whose spaces are used when meta.json has none.
-    :param algo_class: the SB3 class to load with (``train.trainer.algo_class``); None: PPO,
+    :param algo_class: the SB3 class to load with (``tunnelflight.train.trainer.algo_class``); None: PPO,
         enough to predict with any run (a PPO-Lagrangian zip loads as PPO without its multiplier).
     """
     from stable_baselines3 import PPO

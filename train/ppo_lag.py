@@ -167,7 +167,7 @@ class PPOLagrangian(PPO):
             self._setup_model()
 
     def _setup_model(self) -> None:
-        # a zip loaded without unpickling has no rollout_buffer_class (train.sb3_files)
+        # a zip loaded without unpickling has no rollout_buffer_class (tunnelflight.train.sb3_files)
         from stable_baselines3.common.buffers import RolloutBuffer
 
         if self.rollout_buffer_class in (None, RolloutBuffer):
@@ -185,7 +185,7 @@ class PPOLagrangian(PPO):
         return self.lagrange_state.multiplier
 
     # The state is kept as a plain list so that SB3's save writes it as JSON (a dataclass
-    # would be pickled, and run folders are loaded without unpickling, train.sb3_files).
+    # would be pickled, and run folders are loaded without unpickling, tunnelflight.train.sb3_files).
     @property
     def lagrange_state(self) -> LagrangeState:
         multiplier, integral, prev_cost = self._lagrange_values

@@ -14,8 +14,8 @@ place with ``os.replace``, so an interrupted write never leaves a half file unde
 real name. A checkpoint counts only once its ``meta.json`` exists; the meta holds the
 SHA-256 of the other two files and the observation and action spaces as data, so a
 damaged checkpoint is detected, not loaded. Nothing here is a pickle: the VecNormalize
-statistics are JSON (``train.normstats``) and the model zip is read without
-unpickling (``train.sb3_files``).
+statistics are JSON (``tunnelflight.train.normstats``) and the model zip is read without
+unpickling (``tunnelflight.train.sb3_files``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ EVALUATIONS = "evaluations.json"
 ROLLOUTS = "rollouts.json"
 MODEL = "model.zip"
 VECNORM = "vecnormalize.json"
-LEGACY_VECNORM = "vecnormalize.pkl"  # written by earlier versions; read only by train.convert
+LEGACY_VECNORM = "vecnormalize.pkl"  # written by earlier versions; read only by tunnelflight.train.convert
 META = "meta.json"
 SUMMARY = "summary.json"
 CURVE = "learning_curve.png"
@@ -106,7 +106,7 @@ def model_bytes(model) -> bytes:
 
 
 def vecnorm_bytes(vecnorm) -> bytes | None:
-    """VecNormalize statistics as JSON data (``train.normstats``), or None without one."""
+    """VecNormalize statistics as JSON data (``tunnelflight.train.normstats``), or None without one."""
     from tunnelflight.train.normstats import vecnorm_to_dict
 
     if vecnorm is None:
