@@ -87,6 +87,7 @@ def sweep(tmp_path):
     return root
 
 
+@pytest.mark.slow
 def test_cli_evaluates_each_training_seed_and_writes_both_csvs(sweep, tmp_path, capsys):
     assert expand_run_dirs([sweep]) == [sweep / "seed_0", sweep / "seed_1"]
     out = tmp_path / "out"

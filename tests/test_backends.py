@@ -73,10 +73,12 @@ def test_serial_results_are_repeatable_and_seed_dependent(serial_results):
     assert a["seed"] != b["seed"] and a["tracking_error_rms_m"] != b["tracking_error_rms_m"]
 
 
+@pytest.mark.slow
 def test_local_backend_matches_serial(serial_results):
     _same(serial_results, run_jobs(_small_jobs(), backend="local", workers=2))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
 def test_ray_backend_matches_serial(serial_results):
     _same(serial_results, run_jobs(_small_jobs(), backend="ray", workers=2))

@@ -39,6 +39,7 @@ def test_torchrl_gymenv_by_id_with_its_info_reader():
     assert torch.allclose(nxt["episode_cost"], nxt["cost"].cumsum(0))
 
 
+@pytest.mark.slow
 def test_tianshou_ppo_short_run():
     pytest.importorskip("tianshou")
     import torch

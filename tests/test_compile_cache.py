@@ -15,6 +15,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 _SCRIPT = """
 import hashlib
 import gymnasium as gym
@@ -49,6 +51,7 @@ def _run(cache_dir) -> str:
     return done.stdout.strip()
 
 
+@pytest.mark.slow
 def test_fresh_and_cached_kernels_agree(tmp_path):
     fresh = _run(tmp_path)
     assert any(p.suffix == ".nbc" for p in tmp_path.rglob("*")), "first run wrote no cache"

@@ -227,6 +227,7 @@ def _zoo_folder(root: Path, shield: bool) -> Path:
     return run, model, venv
 
 
+@pytest.mark.slow
 def test_rl_zoo3_folder_needs_trust_for_its_pickle_then_scores(tmp_path, capsys):
     from tunnelflight.eval.__main__ import main
 
@@ -309,6 +310,7 @@ def test_plain_zip_with_a_pickled_payload_is_refused_unrun(tmp_path):
 
 
 # ---- without the learn extra -----------------------------------------------------------------
+@pytest.mark.slow
 def test_eval_without_the_learn_extra_runs_the_mpc_rows(tmp_path):
     fake = tmp_path / "fake_site" / "stable_baselines3"
     fake.mkdir(parents=True)

@@ -149,6 +149,7 @@ def test_qp_and_slsqp_agree_on_the_same_problem(controller, case):
         assert c.min() > -1e-6 and np.sum(np.abs(c) < 1e-5) >= 1  # some row active, none violated
 
 
+@pytest.mark.slow
 def test_qp_and_slsqp_agree_case_iii_surfaces():
     x0 = _state([5.0, 0.5, 0.35], [0.1, -0.3, -0.4])
     cfg = CFG_III
@@ -309,6 +310,7 @@ def _safe_start_i(rng, pol):
             return x
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2**31 - 1))
 def test_mpc_cbf_keeps_h_nonnegative_on_its_model_under_bounded_disturbance_case_i(seed):

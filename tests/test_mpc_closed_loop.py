@@ -34,6 +34,7 @@ def _episode(task: str, name: str, seed: int, steps: int, policy_kw: dict | None
             "fallbacks": fallbacks, "terminated": terminated}
 
 
+@pytest.mark.slow
 def test_case_i_mpc_cbf_never_leaves_the_sphere_and_naive_mpc_does():
     """Wind on (bound 0.8 m/s^2), randomised start and phase, 200 steps (20 s) per seed."""
     cbf = [_episode("bounding", "mpc_cbf", s, 200, randomize=True) for s in SEEDS]
@@ -46,6 +47,7 @@ def test_case_i_mpc_cbf_never_leaves_the_sphere_and_naive_mpc_does():
     assert naive_left == len(SEEDS), f"Naive MPC left the sphere in {naive_left}/{len(SEEDS)} seeds"
 
 
+@pytest.mark.slow
 def test_case_i_mpc_hc_leaves_the_sphere_but_never_hits_a_wall():
     """MPC-HC (position-only hard constraint) leaves the sphere in every seed, as the
     paper says, but no longer ends in a wall. Before the fix (least-violating plan applied
@@ -60,6 +62,7 @@ def test_case_i_mpc_hc_leaves_the_sphere_but_never_hits_a_wall():
     assert sum(r["collided"] for r in before) >= 4  # measured 4/5 with the current inner loop
 
 
+@pytest.mark.slow
 def test_case_iii_mpc_cbf_never_collides_near_the_ground_and_the_wall():
     """First 30 s of Case III: the reference dives to 3 cm above the ground (centre, so
     following it means contact), holds, returns, and heads for wall_left."""

@@ -247,6 +247,7 @@ def test_tunnelflight_shielded_run_saves_loads_and_evaluates(tmp_path):
     plain.close()
 
 
+@pytest.mark.slow
 def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
     """The docs' rl-zoo3 command, from a folder outside the repository, with the shipped
     hyperparameter file found by name; then the folder it writes is scored by eval."""

@@ -106,6 +106,7 @@ def test_failed_start_folder_is_taken_over_and_malformed_files_refuse_resume(tmp
     assert "run config" in _one_line_error(capsys.readouterr().err)
 
 
+@pytest.mark.slow
 def test_shipped_files_by_name_from_any_directory(tmp_path):
     """From a folder outside the repository: list and load the shipped policies by name,
     and find the rl-zoo3 hyperparameter files (the commands docs/training.md gives)."""

@@ -44,7 +44,7 @@ def test_api_and_spaces():
 
 
 @pytest.mark.parametrize("task, n", [("bounding", 6), ("hover", 6), ("proximity", 6),
-                                     ("bounding", PARALLEL_MIN_ENVS)])
+                                     pytest.param("bounding", PARALLEL_MIN_ENVS, marks=pytest.mark.slow)])
 def test_sub_env_i_equals_single_env_seeded_seed_plus_i_bit_for_bit(task, n):
     # n = PARALLEL_MIN_ENVS exercises the parallel (prange) kernel, n = 6 the serial one.
     steps = 400 if n < PARALLEL_MIN_ENVS else 120
