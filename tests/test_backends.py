@@ -18,6 +18,7 @@ def _square_with_noise(job: int) -> tuple[int, float]:
     return job, float(np.random.default_rng(job).normal())
 
 
+@pytest.mark.slow
 def test_local_pool_keeps_job_order_and_values():
     jobs = list(range(7))
     serial = run_serial(jobs, fn=_square_with_noise)

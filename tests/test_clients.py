@@ -14,6 +14,7 @@ import tunnel_env  # noqa: F401  (registers the ids)
 from tunnel_env.info import INFO_SPEC
 
 
+@pytest.mark.slow
 def test_torchrl_gymenv_by_id_with_its_info_reader():
     pytest.importorskip("torchrl")
     import torch

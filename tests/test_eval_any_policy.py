@@ -186,7 +186,7 @@ def test_help_points_to_installed_docs():
     from tunnelflight.eval.__main__ import build_parser
 
     text = build_parser().format_help()
-    assert "docs/" not in text and "python -m pydoc eval.protocols" in text
+    assert "docs/" not in text and "python -m pydoc tunnelflight.eval.protocols" in text
 
 
 # ---- files from other tools: rl-zoo3 folders and plain SB3 zips ------------------------------

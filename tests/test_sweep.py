@@ -42,6 +42,7 @@ def _seed_lines(out: str) -> list[tuple[int, str]]:
     return [(r["seed"], r["action"]) for r in rows]
 
 
+@pytest.mark.slow
 def test_sweep_trains_each_seed_skips_finished_and_resumes_unfinished(tmp_path, capsys):
     root = tmp_path / "sweep"
     assert main(FAST + ["--seeds", "0-1", "--workers", "1", "--run-dir", str(root)]) == 0

@@ -157,6 +157,7 @@ def test_resume_from_interrupted_run_discards_later_history(tmp_path):
     assert [e["num_timesteps"] for e in evals] == [1024, 2048]  # the stale 2048 entry replaced
 
 
+@pytest.mark.slow
 def test_same_seed_same_policy(tmp_path):
     args = FAST + ["--total-timesteps", "512", "--eval-freq", "100000", "--seed", "7"]
     assert main(args + ["--run-dir", str(tmp_path / "a")]) == 0
