@@ -7,7 +7,7 @@ PPO on TunnelFlight-v0 against Pendulum-v1, and the shield's cost per step.
 
 Default part (``--rounds``): PPO models built once (VecNormalize, warmed up one rollout),
 then ``--rounds`` rounds in which each model learns ``--chunk`` more env steps, the
-models interleaved in every round so that the load of this shared machine hits all
+models interleaved in every round so that other processes slow all
 alike. Reported per model: median steps/s (wall and per CPU second of this process)
 and the median over rounds of paired ratios. Models:
 
