@@ -1,42 +1,16 @@
-"""PPO-Lagrangian: PPO (stable-baselines3) with a cost critic and a Lagrange multiplier.
+"""PPO-Lagrangian: stable-baselines3's PPO with a cost critic and a PID Lagrange multiplier.
 
     from tunnelflight.train.ppo_lag import PPOLagrangian
     model = PPOLagrangian("MlpPolicy", venv, cost_limit=25.0)   # per-episode cost
     model.learn(200_000)
 
-The constrained problem is max_pi J_r(pi) s.t. J_c(pi) <= d, with J_c the expected
-episode cost (sum of ``info["cost"]`` over an episode) and d = ``cost_limit``. What
-is added to SB3's PPO, and nothing else:
-
-* **Cost critic.** ``CostCriticPolicy`` is SB3's ``ActorCriticPolicy`` plus a separate
-  MLP V_c(s) (the value net's hidden sizes and activation), in the same Adam
-  optimizer. It regresses the cost returns (MSE, its own pass over the same
-  minibatches after PPO's update, gradient norm clipped at ``max_grad_norm``).
-* **Cost advantages.** Each rollout stores ``info["cost"]`` per step; cost returns and
-  advantages A_c are GAE(gamma, gae_lambda) over the costs with V_c, exactly as SB3
-  computes them for rewards (time-limit truncations bootstrapped with gamma V_c of the
-  final observation, as SB3 does with V).
-* **Multiplier update** (PID Lagrangian, Stooke et al. 2020, "Responsive Safety in
-  Reinforcement Learning by PID Lagrangian Methods"), once per rollout, before the
-  policy update, from J_c = the mean cost of the episodes that *ended* in the rollout
-  (no update when none ended)::
-
-      e = J_c - d
-      I <- max(0, I + K_i e)                        (I starts at lagrange_init)
-      D = max(0, J_c - J_c,previous)                (0 at the first update)
-      lambda = max(0, K_p e + I + K_d D)
-
-  With K_p = K_d = 0 (the defaults) this is projected gradient ascent on the
-  multiplier, lambda <- max(0, lambda + K_i (J_c - d)): it rises while the episode
-  cost is above the limit and falls (to 0 at most) below it.
-* **Policy loss.** PPO's clipped surrogate with the advantage
-  (A_r - lambda A_c) / (1 + lambda), where A_r is standardised over the rollout (when
-  ``normalize_advantage``; SB3 does it per minibatch, here per rollout so that the
-  1 / (1 + lambda) scale survives) and A_c is centred over the rollout (not scaled:
-  lambda weighs cost in its own units, OmniSafe's convention).
-
-Logged to TensorBoard: ``lagrangian/multiplier``, ``lagrangian/ep_cost_mean`` (the J_c
-used), ``lagrangian/cost_limit``, ``train/cost_value_loss``.
+Shielding is one way to keep a learner safe; a constrained objective, max J_r subject to
+J_c <= ``cost_limit`` (J_c the expected sum of ``info["cost"]`` per episode), is the other,
+and PPO-Lagrangian is its standard baseline. Only what the constraint needs is added to
+SB3's PPO (cost critic, cost advantages, the multiplier update of Stooke et al. 2020 and
+the combined advantage (A_r - lambda A_c) / (1 + lambda)); each step, its defaults and
+its TensorBoard keys are in docs/training.md, "PPO-Lagrangian", and in the docstrings of
+``CostCriticPolicy``, ``pid_lagrange_update`` and ``PPOLagrangian`` below.
 """
 
 from __future__ import annotations
@@ -67,9 +41,17 @@ class LagrangeState:
 
 def pid_lagrange_update(state: LagrangeState, ep_cost: float, cost_limit: float,
                         kp: float, ki: float, kd: float) -> LagrangeState:
-    """One multiplier update (module docstring).
+    """One PID Lagrangian multiplier update (Stooke et al. 2020), once per rollout::
 
-    :param ep_cost: J_c, the mean episode cost measured in this rollout.
+        e = J_c - d
+        I <- max(0, I + K_i e)                        (I starts at lagrange_init)
+        D = max(0, J_c - J_c,previous)                (0 at the first update)
+        lambda = max(0, K_p e + I + K_d D)
+
+    With K_p = K_d = 0 (the defaults) this is projected gradient ascent on the multiplier,
+    lambda <- max(0, lambda + K_i (J_c - d)).
+
+    :param ep_cost: J_c, the mean cost of the episodes that ended in this rollout.
     :param cost_limit: d, the per-episode cost limit.
     """
     err = ep_cost - cost_limit
@@ -139,7 +121,14 @@ class CostRolloutBuffer(RolloutBuffer):
 
 
 class PPOLagrangian(PPO):
-    """PPO-Lagrangian (module docstring).
+    """PPO with a cost critic (``CostCriticPolicy``: V_c regressed on the cost returns by
+    MSE after PPO's update), cost advantages A_c (GAE over ``info["cost"]`` with V_c,
+    bootstrapped at time-limit truncations as SB3 does for V), the multiplier of
+    ``pid_lagrange_update`` from the episodes that ended in the rollout (none ended: no
+    update), and the clipped surrogate on (A_r - lambda A_c) / (1 + lambda), A_r
+    standardised and A_c centred over the rollout (OmniSafe's convention). Logged:
+    ``lagrangian/multiplier``, ``lagrangian/ep_cost_mean``, ``lagrangian/cost_limit``,
+    ``train/cost_value_loss``.
 
     :param cost_limit: d, the per-episode cost limit, >= 0.
     :param lagrange_init: initial multiplier, >= 0.
