@@ -237,6 +237,11 @@ def test_hover_job_defaults_are_the_protocol_defaults():
 def test_cli_rejects_bad_input_before_running(argv, needle, capsys):
     from tunnelflight.eval.__main__ import main
 
+    if needle == "no run config":  # without the learn extra, run=PATH is refused for that first
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            needle = "needs stable-baselines3, the learn extra"
     with pytest.raises(SystemExit) as exc:
         main(argv + ["--no-progress"])
     assert exc.value.code == 2

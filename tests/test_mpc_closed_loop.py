@@ -75,6 +75,7 @@ def test_case_iii_mpc_cbf_never_collides_near_the_ground_and_the_wall():
 
 
 def test_evaluate_policy_runs_the_controllers():
+    pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
@@ -86,6 +87,7 @@ def test_evaluate_policy_runs_the_controllers():
 
 
 def test_evaluate_policy_on_a_vector_env_keeps_one_plan_per_env():
+    pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
