@@ -51,7 +51,9 @@ def test_random_and_extreme_actions_never_raise_or_give_nan(kwargs):
 @settings(max_examples=25, deadline=None)
 @given(
     mass=st.floats(0.5, 5.0),
-    radius=st.floats(0.05, 0.15),
+    # radius <= 0.14 m: at width 1.5 m and radius 0.15 m the default 0.4 m sphere would
+    # touch the walls (half-width 0.75 - arm 0.2 - radius 0.15 = 0.4), an invalid config
+    radius=st.floats(0.05, 0.14),
     width=st.floats(1.5, 4.0),
     physics_hz=st.sampled_from([100, 200, 400]),
     task=st.sampled_from(["bounding", "hover", "proximity"]),
