@@ -18,6 +18,7 @@ without it they are skipped and the MPC rows run.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -424,8 +425,20 @@ def _write_text(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+def working_dir_on_path() -> None:
+    """Let ``--controllers module:attr`` name a module in the working directory.
+
+    ``python -m`` puts the working directory on ``sys.path``, the ``tunnelflight-eval``
+    console script does not; it goes last, so it shadows nothing installed.
+    """
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.append(cwd)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    working_dir_on_path()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -103,3 +103,17 @@ def test_console_scripts_run_beside_a_users_files(tmp_path, script):
     out = _run([str(exe), "--help"], _user_folder(tmp_path), ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.startswith("usage: ")
+
+
+def test_the_console_script_finds_policies_in_the_working_directory(tmp_path, monkeypatch):
+    """``tunnelflight-eval --controllers mymod:policy`` from the folder holding mymod.py
+    (the console script, unlike python -m, has no working directory on sys.path)."""
+    from tunnelflight.eval.__main__ import working_dir_on_path
+    from tunnelflight.eval.policies import import_target
+
+    (tmp_path / "my_policy_here.py").write_text("def policy(obs):\n    return obs[:4] * 0\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    working_dir_on_path()
+    assert sys.path[-1] == str(tmp_path)
+    assert callable(import_target("my_policy_here:policy").predict)
