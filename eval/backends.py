@@ -104,8 +104,9 @@ def run_ray(jobs: Sequence, address: str | None = None, workers: int | None = No
             kwargs["num_cpus"] = int(workers)
         # The workers import this repository: ship it when joining a remote cluster.
         if address is not None:
-            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-            kwargs["runtime_env"] = {"working_dir": root, "excludes": ["results", ".git"]}
+            from tunnelflight import ray_runtime_env
+
+            kwargs["runtime_env"] = ray_runtime_env(["results", ".git"])
         ray.init(**kwargs)
         started_here = True
     try:

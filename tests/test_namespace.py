@@ -117,3 +117,22 @@ def test_the_console_script_finds_policies_in_the_working_directory(tmp_path, mo
     working_dir_on_path()
     assert sys.path[-1] == str(tmp_path)
     assert callable(import_target("my_policy_here:policy").predict)
+
+
+def test_only_a_checkout_extends_the_namespace_and_ships_as_ray_working_dir(tmp_path):
+    import shutil
+
+    import tunnelflight
+
+    assert tunnelflight.SOURCE_ROOT == str(ROOT)
+    assert tunnelflight.ray_runtime_env(["runs"]) == {"working_dir": str(ROOT), "excludes": ["runs"]}
+    # as a wheel lays it out: tunnelflight/ in site-packages, beside another eval package
+    site = tmp_path / "site"
+    (site / "tunnelflight").mkdir(parents=True)
+    shutil.copy(ROOT / "tunnelflight" / "__init__.py", site / "tunnelflight" / "__init__.py")
+    (site / "eval").mkdir()
+    (site / "eval" / "__init__.py").write_text("")
+    code = "import tunnelflight; print(tunnelflight.SOURCE_ROOT, list(tunnelflight.__path__))"
+    out = _run([sys.executable, "-c", code], tmp_path, site)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split(" ", 1) == ["None", f"[{str(site / 'tunnelflight')!r}]\n"]

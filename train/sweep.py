@@ -171,9 +171,9 @@ def run_ray(jobs: Sequence[SeedJob], address: str | None, workers: int | None,
         if address is None and workers is not None:
             kwargs["num_cpus"] = int(workers)
         if address is not None:  # remote nodes import this repository: ship it, not the runs
-            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-            kwargs["runtime_env"] = {"working_dir": root,
-                                     "excludes": ["runs", "results", ".git", "**/tb", "**/checkpoints"]}
+            from tunnelflight import ray_runtime_env
+
+            kwargs["runtime_env"] = ray_runtime_env(["runs", "results", ".git", "**/tb", "**/checkpoints"])
         ray.init(**kwargs)
         started = True
     try:

@@ -13,7 +13,20 @@ from pathlib import Path as _Path
 # A checkout: this file is <root>/tunnelflight/__init__.py beside <root>/pyproject.toml. An
 # installed wheel has no pyproject.toml beside its package, so its __path__ stays as built.
 _ROOT = _Path(__file__).resolve().parent.parent
+SOURCE_ROOT: str | None = None  # the checkout's root, None when installed from a wheel
 if (_ROOT / "pyproject.toml").is_file() and (_ROOT / "eval" / "__init__.py").is_file():
-    __path__.append(str(_ROOT))  # type: ignore[name-defined]  # noqa: F821
+    SOURCE_ROOT = str(_ROOT)
+    __path__.append(SOURCE_ROOT)  # type: ignore[name-defined]  # noqa: F821
 
 del _Path, _ROOT
+
+
+def ray_runtime_env(excludes: list[str]) -> dict:
+    """Ray ``runtime_env`` that ships this code to a remote cluster's workers: the checkout
+    (minus ``excludes``) as their working directory, or the installed packages."""
+    if SOURCE_ROOT is not None:
+        return {"working_dir": SOURCE_ROOT, "excludes": list(excludes)}
+    import tunnel_env
+    import tunnelflight
+
+    return {"py_modules": [tunnelflight, tunnel_env]}
