@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from tunnel_env.config import HOVER_SURFACES as SURFACES
-from tunnelflight.baselines.names import CONTROLLERS
+from tunnelflight.baselines.names import CONTROLLERS, PRESETS
 
 DEFAULT_LEVELS = tuple(round(0.06 + 0.02 * i, 2) for i in range(12))  # 0.06 .. 0.28 m
 
@@ -98,7 +98,7 @@ def main(argv=None) -> None:
     ap.add_argument("--levels", default=None, help="Case II commanded clearances, comma-separated (m)")
     ap.add_argument("--surfaces", default=",".join(SURFACES), help="Case II surfaces, comma-separated")
     ap.add_argument("--controller", default="mpc_cbf", choices=CONTROLLERS)
-    ap.add_argument("--preset", default="default", choices=("default", "paper"))
+    ap.add_argument("--preset", default="default", choices=PRESETS)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     jobs = jobs_for(args)

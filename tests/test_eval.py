@@ -486,7 +486,7 @@ def test_quick_writes_table_csv_json_and_figures(quick_run):
     rows = ["maintain boundary", "T_e, raw reference (m)", "T_e, reference projected into the sphere (m)",
             "c_e", "c_s", "collision", "T_e, whole episode (m)", "T_e, common horizon (m)",
             "common horizon (steps)"]
-    for surf in ("ground", "ceiling", "sidewall"):
+    for surf in protocols.HOVER_SURFACES:
         rows += [f"{surf}: stable hover, centre distance (m)", f"{surf}: stable hover, envelope clearance (m)",
                  f"{surf}: within 5 cm, centre distance (m)", f"{surf}: search ended"]
     for row in rows:
