@@ -91,15 +91,12 @@ def test_imports_beside_a_users_files_come_from_this_checkout(tmp_path):
 @pytest.mark.parametrize("script", ["tunnelflight-train", "tunnelflight-eval"])
 def test_console_scripts_run_beside_a_users_files(tmp_path, script):
     """The installed entry points (pip install -e .), from a user's folder."""
-    from importlib.metadata import entry_points
-
-    found = [ep for ep in entry_points(group="console_scripts") if ep.name == script]
     exe = Path(sys.executable).with_name(script)
-    if not found or not exe.is_file():
+    if not exe.is_file():
         pytest.skip(f"{script} is not installed here (pip install -e .)")
-    if found[0].value != f"tunnelflight.{script.split('-')[1]}.__main__:main":
-        pytest.skip(f"{script} here was installed from an older checkout ({found[0].value}); "
-                    "pip install -e . to test it")
+    entry = f"from tunnelflight.{script.split('-')[1]}.__main__ import main"
+    if entry not in exe.read_text(errors="replace"):
+        pytest.skip(f"{exe} was installed from an older checkout; pip install -e . to test it")
     out = _run([str(exe), "--help"], _user_folder(tmp_path), ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.startswith("usage: ")
