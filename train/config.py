@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 SHIELD_MODES = ("none", "train", "deploy")
 VEC_ENVS = ("auto", "native", "dummy")
 ALGOS = ("ppo", "ppo_lag")
+SHIELD_LEARN = ("sampled", "applied")
 TUNNEL_ENV_ID = "TunnelFlight-v0"
 
 
@@ -29,6 +30,8 @@ class TrainConfig:
     """none: no shield; train: shield while learning and at evaluation; deploy: only at evaluation"""
     shield_penalty: float = 0.0
     """reward penalty per unit of shield correction (action-space norm), >= 0; only with --shield train"""
+    shield_learn: str = "sampled"
+    """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action)"""
     algo: str = "ppo"
     """ppo: PPO; ppo_lag: PPO-Lagrangian (cost critic, Lagrange multiplier; needs --cost-limit)"""
     cost_limit: float | None = None
@@ -92,6 +95,10 @@ class TrainConfig:
         _choice("shield", self.shield, SHIELD_MODES)
         _choice("vec_env", self.vec_env, VEC_ENVS)
         _choice("algo", self.algo, ALGOS)
+        _choice("shield_learn", self.shield_learn, SHIELD_LEARN)
+        if self.shield_learn == "applied" and self.shield != "train":
+            raise ValueError(f"shield_learn 'applied' needs shield='train' (the shield in the "
+                             f"training env), got shield={self.shield!r}")
         if self.algo == "ppo_lag":
             c = self.cost_limit
             if isinstance(c, bool) or not isinstance(c, (int, float)) or not (math.isfinite(c) and c >= 0):
@@ -243,7 +250,8 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             type=kind,
             default=None,  # None = not given, so --resume can tell overrides apart
             metavar=f.name.upper() if hint is not bool else "BOOL",
-            choices={"shield": SHIELD_MODES, "vec_env": VEC_ENVS, "algo": ALGOS}.get(f.name),
+            choices={"shield": SHIELD_MODES, "vec_env": VEC_ENVS, "algo": ALGOS,
+                     "shield_learn": SHIELD_LEARN}.get(f.name),
             help=f"{docs.get(f.name, '')} (default: {default!r})",
         )
 

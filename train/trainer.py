@@ -131,14 +131,16 @@ ALGO_NAMES = {"ppo": "PPO", "ppo_lag": "PPO-Lagrangian"}
 
 
 def algo_class(cfg: TrainConfig):
-    """The SB3 algorithm class of ``cfg.algo``."""
+    """The SB3 algorithm class of ``cfg.algo`` (and ``cfg.shield_learn``)."""
     if cfg.algo == "ppo_lag":
-        from train.ppo_lag import PPOLagrangian
+        from train.ppo_lag import PPOLagrangian as base
+    else:
+        from stable_baselines3 import PPO as base
+    if cfg.shield_learn == "applied":
+        from train.applied_action import applied_action_class
 
-        return PPOLagrangian
-    from stable_baselines3 import PPO
-
-    return PPO
+        return applied_action_class(base)
+    return base
 
 
 def algo_kwargs(cfg: TrainConfig) -> dict:
@@ -161,4 +163,5 @@ def _title(cfg: TrainConfig) -> str:
     name = ALGO_NAMES[cfg.algo] + (f" (cost limit {cfg.cost_limit:g})" if cfg.algo == "ppo_lag" else "")
     if not cfg.is_tunnel:
         return f"{name} on {cfg.env_id}, seed {cfg.seed}"
-    return f"{name} on TunnelFlight {cfg.task}, shield={cfg.shield}, seed {cfg.seed}"
+    learn = ", learning applied actions" if cfg.shield_learn == "applied" else ""
+    return f"{name} on TunnelFlight {cfg.task}, shield={cfg.shield}{learn}, seed {cfg.seed}"
