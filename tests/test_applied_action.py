@@ -220,3 +220,11 @@ def test_training_runs_behind_the_shield(tmp_path, algo, learn):
     assert json.loads((run / "config.json").read_text())["shield_learn"] == learn
     summary = json.loads((run / "summary.json").read_text())
     assert summary["num_timesteps"] == 512 and summary["shield_at_eval"] is True
+    from train import load_policy
+
+    policy = load_policy(run)
+    for shield in (True, False):  # the evaluation env of either kind, e.g. for python -m eval
+        env = policy.make_env(shield=shield)
+        obs, _ = env.reset(seed=1)
+        assert env.action_space.contains(policy.predict(obs)[0])
+        env.close()

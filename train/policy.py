@@ -67,7 +67,9 @@ class TrainedPolicy:
 
         cfg = self.config
         if shield is not None and cfg.is_tunnel:
-            cfg = cfg.replace(shield="deploy" if shield else "none", shield_penalty=0.0)
+            # learning-only fields go too: they only apply with shield='train'
+            cfg = cfg.replace(shield="deploy" if shield else "none", shield_penalty=0.0,
+                              shield_learn="sampled")
         return make_env(cfg, training=False, monitor=False, **overrides)
 
 
