@@ -32,7 +32,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def evaluate(run: Path, episodes: int, seed: int) -> dict:
-    from train import load_policy
+    from tunnelflight.train import load_policy
     from tunnelflight.train.evaluate import run_episodes
 
     policy = load_policy(run)

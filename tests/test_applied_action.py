@@ -18,7 +18,7 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper  # noqa: E402
 
-from train import TrainConfig  # noqa: E402
+from tunnelflight.train import TrainConfig  # noqa: E402
 from tunnelflight.train.__main__ import main  # noqa: E402
 from tunnelflight.train.applied_action import (  # noqa: E402
     AppliedActionPPO,
@@ -220,7 +220,7 @@ def test_training_runs_behind_the_shield(tmp_path, algo, learn):
     assert json.loads((run / "config.json").read_text())["shield_learn"] == learn
     summary = json.loads((run / "summary.json").read_text())
     assert summary["num_timesteps"] == 512 and summary["shield_at_eval"] is True
-    from train import load_policy
+    from tunnelflight.train import load_policy
 
     policy = load_policy(run)
     for shield in (True, False):  # the evaluation env of either kind, e.g. for python -m eval
