@@ -1,8 +1,11 @@
-"""Thrust-ratio models of the aerodynamic proximity effects (paper §IV-C), in SI units.
+"""The four aerodynamic proximity effects (paper §IV-C), in SI units, one rotor at a time.
 
-The public functions are numpy-vectorised references; the simulator uses their numba
-twins (``ground_ratio_nb``, ``ceiling_ratio_nb``), which evaluate the same expression
-and are tested to agree.
+Ground and ceiling effects are thrust-ratio models; the sidewall effect is a stochastic
+pull towards the nearer wall that fades with distance; the corner effect multiplies
+the others by a gain where a wall and the ground or ceiling are both close. The
+public functions are NumPy references; the compiled step calls their numba twins
+(``ground_increment_nb``, ``ceiling_increment_nb``, ``sidewall_force_nb``,
+``corner_gain_nb``), which evaluate the same expressions and are tested to agree.
 
 Both models are singular close to the surface (ground at z = R/4, ceiling near
 z + a2 = R / sqrt(a1) in cm). Below the height where the ratio would exceed ``cap``
@@ -13,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from tunnel_env.fastmath import KERNEL_FASTMATH
 
 CM_PER_M = 100.0
 
@@ -131,3 +136,58 @@ def ceiling_increment_nb(z_m: float, r2_cm2: float, a1: float, a2_cm: float, thr
     if r2_cm2 >= threshold * q:
         return cap - 1.0
     return min(r2_cm2 / (q - r2_cm2), cap - 1.0)
+
+
+def sidewall_force(d_left_m, d_right_m, ou_lateral_n, ou_vertical_n, range_m: float,
+                   max_lateral_n: float, max_vertical_n: float):
+    """Sidewall force on one rotor (world y, z), N, before the corner gain (paper §IV-C3).
+
+    Within ``range_m`` of the nearer wall the rotor is pulled towards it by
+    strength * clip(max_lateral / 2 + ou_lateral, 0, max_lateral) and pushed vertically
+    by strength * clip(ou_vertical, +-max_vertical), strength = 1 - d / range falling
+    linearly from 1 at contact to 0 at ``range_m``; the OU states carry the randomness.
+
+    :param d_left_m: rotor disk clearance to wall_left (y = 0), m.
+    :param d_right_m: rotor disk clearance to wall_right (y = W), m.
+    :return: (f_y, f_z) in N, zero where the nearer wall is ``range_m`` or farther.
+    """
+    dl = np.asarray(d_left_m, dtype=np.float64)
+    dr = np.asarray(d_right_m, dtype=np.float64)
+    d = np.minimum(dl, dr)
+    strength = np.where(d < range_m, 1.0 - np.maximum(d, 0.0) / range_m, 0.0)
+    lateral = strength * np.clip(0.5 * max_lateral_n + ou_lateral_n, 0.0, max_lateral_n)
+    fy = np.where(dl > dr, lateral, -lateral)  # towards the nearer wall
+    fz = strength * np.clip(ou_vertical_n, -max_vertical_n, max_vertical_n)
+    return fy, fz
+
+
+def corner_gain(d_wall_m, d_floor_m, range_m: float, gain: float):
+    """Corner-effect factor on one rotor's proximity increments (paper §IV-C4).
+
+    :param d_wall_m: clearance to the nearer wall, m.
+    :param d_floor_m: clearance to the nearer of ground and ceiling, m.
+    :return: ``gain`` where both are within ``range_m``, else 1.
+    """
+    near = (np.asarray(d_wall_m) <= range_m) & (np.asarray(d_floor_m) <= range_m)
+    return np.where(near, gain, 1.0)
+
+
+@njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
+def sidewall_force_nb(d_left_m: float, d_right_m: float, ou_lateral_n: float,
+                      ou_vertical_n: float, range_m: float, max_lateral_n: float,
+                      max_vertical_n: float, gain: float):
+    """Numba twin of :func:`sidewall_force` times the corner ``gain``, for a rotor within
+    range (the caller tests ``min(d_left_m, d_right_m) < range_m``: out of range the
+    rotor's OU pair is not advanced either)."""
+    strength = 1.0 - max(min(d_left_m, d_right_m), 0.0) / range_m
+    fl = strength * min(max_lateral_n, max(0.0, 0.5 * max_lateral_n + ou_lateral_n))
+    fy = gain * (fl if d_left_m > d_right_m else -fl)
+    fz = gain * strength * min(max_vertical_n, max(-max_vertical_n, ou_vertical_n))
+    return fy, fz
+
+
+@njit(cache=True, fastmath=KERNEL_FASTMATH, inline="always")
+def corner_gain_nb(d_wall_m: float, d_floor_m: float, range_m: float, gain: float,
+                   on: bool) -> float:
+    """Numba twin of :func:`corner_gain`; 1 when the effect is off."""
+    return gain if (on and d_wall_m <= range_m and d_floor_m <= range_m) else 1.0

@@ -17,40 +17,79 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_env import dynamics as dyn
 from tunnel_env.config import SURFACES
 
 NOTHING = "none"  # name of code 0 of both categorical fields: nothing happened
 # info["termination"] -> name; the code is the kernel's (its 0 is "no termination").
-TERMINATION_NAMES = tuple(NOTHING if t is None else t for t in dyn.TERMINATIONS)
+TERMINATIONS = (None, "collision", "loss_of_control", "left_tunnel")
+TERMINATION_NAMES = tuple(NOTHING if t is None else t for t in TERMINATIONS)
+TERM_NONE, TERM_COLLISION, TERM_LOSS_OF_CONTROL, TERM_LEFT_TUNNEL = range(len(TERMINATIONS))
 # info["collision_surface"] -> name; the code is the SURFACES index + 1 (0: no collision).
 COLLISION_SURFACE_NAMES = (NOTHING, *SURFACES)
 
 # One flat key per proximity effect (a nested dict would not batch: TorchRL's info
 # reader reads ``.dtype`` of every value).
-FORCE_NAMES = dyn.FORCE_NAMES  # ("ground", "ceiling", "sidewall", "corner", "wind")
+FORCE_NAMES = ("ground", "ceiling", "sidewall", "corner", "wind")
 FORCE_KEYS = tuple(f"force_{name}_n" for name in FORCE_NAMES)
 
-# The info table, in key order: (key, kind, info-row index or slice). Kinds: "f" float64,
-# "b" bool (row entry != 0), "a" float64 array, "i" int64 code (row entry as written),
-# "s" collision-surface code (row entry + 1 when a collision happened, else 0).
-_FIELDS: tuple[tuple[str, str, int | slice], ...] = (
-    ("cost", "f", dyn.I_COST),
-    ("episode_cost", "f", dyn.I_EPCOST),
-    ("clearance_m", "a", slice(dyn.I_CLEAR, dyn.I_CLEAR + 4)),
-    ("min_clearance_m", "f", dyn.I_MINCLEAR),
-    ("unsafe", "b", dyn.I_UNSAFE),
-    ("sphere_excursion_m", "f", dyn.I_EXCURSION),
-    ("collision", "b", dyn.I_COLLISION),
-    ("collision_surface", "s", dyn.I_SURFACE),
-    ("termination", "i", dyn.I_TERM),
-    ("action_clipped", "b", dyn.I_CLIPPED),
-    ("accel_cmd", "a", slice(dyn.I_ACCEL, dyn.I_ACCEL + 4)),
-    ("ref_pos_m", "a", slice(dyn.I_REFPOS, dyn.I_REFPOS + 3)),
-    ("tracking_error_m", "f", dyn.I_TRACKERR),
-    *((key, "a", slice(dyn.I_FORCES + 3 * j, dyn.I_FORCES + 3 * j + 3))
-      for j, key in enumerate(FORCE_KEYS)),
+# The info table: the kernel's info row, entry by entry in row order, and the info dict
+# built from it, in key order. (key, kind, size). Kinds: "f" float64, "b" bool (row
+# entry != 0), "a" float64 array, "i" int64 code (row entry as written), "s"
+# collision-surface code (row entry + 1 when a collision happened, else 0), "-" a row
+# entry the envs read themselves and do not put in the dict.
+INFO_ROW_FIELDS: tuple[tuple[str, str, int], ...] = (
+    ("cost", "f", 1),
+    ("episode_cost", "f", 1),
+    ("clearance_m", "a", 4),
+    ("min_clearance_m", "f", 1),
+    ("unsafe", "b", 1),
+    ("sphere_excursion_m", "f", 1),
+    ("collision", "b", 1),
+    ("collision_surface", "s", 1),  # kernel: SURFACES index, -1 none
+    ("termination", "i", 1),  # kernel: TERM_* code
+    ("action_clipped", "b", 1),
+    ("accel_cmd", "a", 4),
+    ("ref_pos_m", "a", 3),
+    ("tracking_error_m", "f", 1),
+    # world, N, mean over the step's substeps; the kernel writes them as one block
+    *((key, "a", 3) for key in FORCE_KEYS),
+    ("reward", "-", 1),
+    ("bad_action_mask", "-", 1),  # bit i set when action entry i is NaN/inf (state untouched)
 )
+
+
+def _row_offsets() -> dict[str, int | slice]:
+    out, start = {}, 0
+    for key, kind, size in INFO_ROW_FIELDS:
+        out[key] = slice(start, start + size) if kind == "a" else start
+        start += size
+    return out
+
+
+INFO_ROW = _row_offsets()  # key -> row index (scalars) or slice (arrays)
+INFO_SIZE = sum(size for _, _, size in INFO_ROW_FIELDS)
+
+# Row offsets the kernel indexes by (module-level ints: numba folds them as constants).
+I_COST = INFO_ROW["cost"]
+I_EPCOST = INFO_ROW["episode_cost"]
+I_CLEAR = INFO_ROW["clearance_m"].start
+I_MINCLEAR = INFO_ROW["min_clearance_m"]
+I_UNSAFE = INFO_ROW["unsafe"]
+I_EXCURSION = INFO_ROW["sphere_excursion_m"]
+I_COLLISION = INFO_ROW["collision"]
+I_SURFACE = INFO_ROW["collision_surface"]
+I_TERM = INFO_ROW["termination"]
+I_CLIPPED = INFO_ROW["action_clipped"]
+I_ACCEL = INFO_ROW["accel_cmd"].start
+I_REFPOS = INFO_ROW["ref_pos_m"].start
+I_TRACKERR = INFO_ROW["tracking_error_m"]
+I_FORCES = INFO_ROW[FORCE_KEYS[0]].start  # the 5 x 3 block, in FORCE_NAMES order
+N_FORCE_ENTRIES = 3 * len(FORCE_KEYS)
+I_REWARD = INFO_ROW["reward"]
+I_BADMASK = INFO_ROW["bad_action_mask"]
+assert INFO_ROW[FORCE_KEYS[-1]].stop == I_FORCES + N_FORCE_ENTRIES  # one contiguous block
+
+_FIELDS = tuple((k, kind, INFO_ROW[k]) for k, kind, _ in INFO_ROW_FIELDS if kind != "-")
 INFO_KEYS = tuple(k for k, _, _ in _FIELDS)
 _FORCE_ITEMS = tuple((k, w) for k, _, w in _FIELDS if k in FORCE_KEYS)
 _NO_SURFACE = np.int64(0)
@@ -63,34 +102,30 @@ INFO_SPEC: dict[str, tuple[tuple[int, ...], np.dtype]] = {
 }
 
 
-def build_info(row: np.ndarray) -> dict[str, Any]:
-    """One env's info from its info row: NumPy scalars (``float64``, ``int64``, ``bool``)
-    and ``float64`` arrays (see ``INFO_SPEC``).
+# build_info is generated from the table (as dataclasses generates __init__): a loop over
+# the table costs ~60 % more per call, and this runs every step of every single env.
+_ONE_ENV_EXPR = {
+    "f": "row[{w}]",
+    "a": "row[{w.start}:{w.stop}]",
+    "b": "row[{w}] != 0.0",
+    "i": "_int64(row[{w}])",
+    "s": "_int64(row[{w}] + 1.0) if row[{collision}] != 0.0 else _NO_SURFACE",
+}
+_BUILD_INFO_SOURCE = "def build_info(row):\n    return {\n" + "".join(
+    f"        {k!r}: {_ONE_ENV_EXPR[kind].format(w=w, collision=I_COLLISION)},\n"
+    for k, kind, w in _FIELDS
+) + "    }\n"
+_namespace: dict[str, Any] = {"_int64": np.int64, "_NO_SURFACE": _NO_SURFACE}
+exec(_BUILD_INFO_SOURCE, _namespace)  # noqa: S102 (source built above from constants)
+build_info = _namespace["build_info"]
+build_info.__module__ = __name__
+build_info.__doc__ = """One env's info from its info row: NumPy scalars (``float64``, ``int64``,
+``bool``) and ``float64`` arrays (see ``INFO_SPEC``); row 0 of :func:`build_infos`.
 
-    :param row: ``(INFO_SIZE,)`` info row written by the kernel; arrays in the result
-        are views into it, so pass an array the caller owns (a fresh copy).
-    """
-    # Row 0 of build_infos, written out: the table loop costs ~25 % more per call, and
-    # this runs every step of every single env (a test checks both agree key by key).
-    collided = row[dyn.I_COLLISION] != 0.0
-    info = {
-        "cost": row[dyn.I_COST],
-        "episode_cost": row[dyn.I_EPCOST],
-        "clearance_m": row[dyn.I_CLEAR:dyn.I_CLEAR + 4],
-        "min_clearance_m": row[dyn.I_MINCLEAR],
-        "unsafe": row[dyn.I_UNSAFE] != 0.0,
-        "sphere_excursion_m": row[dyn.I_EXCURSION],
-        "collision": collided,
-        "collision_surface": np.int64(row[dyn.I_SURFACE] + 1.0) if collided else _NO_SURFACE,
-        "termination": np.int64(row[dyn.I_TERM]),
-        "action_clipped": row[dyn.I_CLIPPED] != 0.0,
-        "accel_cmd": row[dyn.I_ACCEL:dyn.I_ACCEL + 4],
-        "ref_pos_m": row[dyn.I_REFPOS:dyn.I_REFPOS + 3],
-        "tracking_error_m": row[dyn.I_TRACKERR],
-    }
-    for k, sl in _FORCE_ITEMS:
-        info[k] = row[sl]
-    return info
+:param row: ``(INFO_SIZE,)`` info row written by the kernel; arrays in the result are
+    views into it, so pass an array the caller owns (a fresh copy).
+"""
+del _namespace
 
 
 def build_infos(rows: np.ndarray) -> dict[str, Any]:
@@ -99,7 +134,7 @@ def build_infos(rows: np.ndarray) -> dict[str, Any]:
 
     :param rows: ``(N, INFO_SIZE)`` info rows; the result holds views into them.
     """
-    collided = rows[:, dyn.I_COLLISION] != 0.0
+    collided = rows[:, I_COLLISION] != 0.0
     info: dict[str, Any] = {}
     for k, kind, w in _FIELDS:
         col = rows[:, w]

@@ -21,9 +21,15 @@ import math
 import numpy as np
 from numba import njit
 
+from tunnel_env.config import TASKS
 from tunnel_env.geometry import level_half_extents_m
 
-TASK_CODE = {"bounding": 0, "hover": 1, "proximity": 2}
+# The kernel's integer code of each task is its index in TASKS; the named codes are
+# module-level ints so that numba folds them into the compiled branches.
+TASK_CODE = {task: code for code, task in enumerate(TASKS)}
+TASK_BOUNDING = TASK_CODE["bounding"]
+TASK_HOVER = TASK_CODE["hover"]
+TASK_PROXIMITY = TASK_CODE["proximity"]
 
 # Row layout of an episode's reference parameters.
 R_BASE = 0  # 3: (x0, y0, z0)
@@ -36,7 +42,6 @@ R_SEG = 16  # segments: (t0, t1, y0, z0, y1, z1) each
 SEG_SIZE = 6
 MAX_SEGMENTS = 14
 REF_SIZE = R_SEG + SEG_SIZE * MAX_SEGMENTS
-
 
 
 def proximity_waypoints(config) -> list[tuple[str, float, float, float]]:
@@ -134,7 +139,7 @@ def build_reference(config, rng: np.random.Generator) -> tuple[np.ndarray, np.nd
 def ref_position(refp: np.ndarray, task: int, t_s: float):
     """Reference position (x, y, z) in m at time ``t_s`` of an episode row ``refp``."""
     x0 = refp[R_BASE]
-    if task == 0:
+    if task == TASK_BOUNDING:
         # Phase as (2 pi / period) t + phase: the env's look-ahead uses the same arithmetic.
         x = x0 + refp[R_SPEED] * t_s
         x += refp[R_AMP] * math.sin(2.0 * math.pi / refp[R_PERIOD] * t_s + refp[R_PHASE])
@@ -143,7 +148,7 @@ def ref_position(refp: np.ndarray, task: int, t_s: float):
         z = refp[R_BASE + 2] + refp[R_AMP + 2] * math.sin(
             2.0 * math.pi / refp[R_PERIOD + 2] * t_s + refp[R_PHASE + 2])
         return x, y, z
-    if task == 1:
+    if task == TASK_HOVER:
         return x0, refp[R_BASE + 1], refp[R_BASE + 2]
     x = x0 + refp[R_SPEED] * t_s
     n = int(refp[R_NSEG])
