@@ -1,4 +1,4 @@
-"""Thrust-ratio models: formulas at known heights, caps, limits, and the numba twins."""
+"""The four proximity effects: formulas at known distances, caps, limits, and the numba twins."""
 
 from __future__ import annotations
 
@@ -13,9 +13,13 @@ from tunnel_env.aero import (
     ceiling_effect_ratio,
     ceiling_increment_nb,
     ceiling_ratio_nb,
+    corner_gain,
+    corner_gain_nb,
     ground_effect_ratio,
     ground_increment_nb,
     ground_ratio_nb,
+    sidewall_force,
+    sidewall_force_nb,
 )
 from tunnel_env.info import FORCE_NAMES
 
@@ -126,8 +130,10 @@ def test_corner_gain_multiplies_the_increments():
         env = gym.make("TunnelFlight-v0", corner_gain=gain, **kw)
         env.reset(seed=0)
         u = env.unwrapped
-        u._state[0, 1] = 2.0 - 0.30  # wall_right clearance about 0.04 m
-        u._state[0, 2] = 0.10  # ground clearance 0.06 m
+        s = u.state_vector
+        s[1] = 2.0 - 0.30  # wall_right clearance about 0.04 m
+        s[2] = 0.10  # ground clearance 0.06 m
+        u.set_state(s)
         _, _, _, _, info = env.step(np.zeros(4, np.float32))
         out[gain] = {name: info[f"force_{name}_n"] for name in FORCE_NAMES}
     assert np.all(out[1.0]["corner"] == 0.0)
@@ -151,3 +157,30 @@ def test_ground_effect_lifts_a_low_hover_and_vanishes_higher_up():
     assert climb(0.05, True) > 0.02  # pushed away from the ground (inner loop does not see it)
     assert climb(0.05, False) == pytest.approx(0.0, abs=1e-9)
     assert 0 < climb(0.8, True) < 0.05 * climb(0.05, True)
+
+
+def test_sidewall_force_pulls_towards_the_nearer_wall_and_fades_with_distance():
+    kw = dict(range_m=0.48, max_lateral_n=0.052, max_vertical_n=0.062)
+    # OU states at 0: the lateral pull is half its maximum times the strength.
+    fy, fz = sidewall_force(0.0, 1.5, 0.0, 0.0, **kw)  # touching wall_left
+    assert fy == pytest.approx(-0.026) and fz == 0.0
+    fy, _ = sidewall_force(1.5, 0.12, 0.0, 0.0, **kw)  # a quarter of the range from wall_right
+    assert fy == pytest.approx(0.75 * 0.026)
+    assert sidewall_force(0.48, 1.0, 0.01, 0.01, **kw) == (0.0, 0.0)  # out of range
+    fy, fz = sidewall_force(0.0, 1.5, 1.0, -1.0, **kw)  # OU states beyond the bounds: clipped
+    assert (fy, fz) == (pytest.approx(-0.052), pytest.approx(-0.062))
+
+
+@settings(max_examples=200, deadline=None)
+@given(dl=st.floats(-0.05, 0.47), dr=st.floats(-0.05, 2.0), lat=st.floats(-0.1, 0.1),
+       vert=st.floats(-0.1, 0.1), gain=st.sampled_from([1.0, 1.5]))
+def test_sidewall_and_corner_numba_twins_agree_with_the_public_functions(dl, dr, lat, vert, gain):
+    kw = dict(range_m=0.48, max_lateral_n=0.052, max_vertical_n=0.062)
+    fy, fz = sidewall_force(dl, dr, lat, vert, **kw)
+    fy_nb, fz_nb = sidewall_force_nb(dl, dr, lat, vert, kw["range_m"], kw["max_lateral_n"],
+                                     kw["max_vertical_n"], gain)
+    assert fy_nb == pytest.approx(gain * fy, abs=1e-15)
+    assert fz_nb == pytest.approx(gain * fz, abs=1e-15)
+    assert corner_gain_nb(min(dl, dr), vert + 0.2, 0.24, gain, True) == corner_gain(
+        min(dl, dr), vert + 0.2, 0.24, gain)
+    assert corner_gain_nb(0.0, 0.0, 0.24, gain, False) == 1.0

@@ -363,7 +363,8 @@ def test_ceiling_suction_model_matches_the_simulator():
         cfg = env.config
         # rotors at the level-hover command already: one substep shows the delivered accel
         s0 = env.state_vector
-        env._state[0, dyn.S_ROTOR:dyn.S_ROTOR + 4] = cfg.mass_kg * (9.81 - 3.0) / 4
+        s0[dyn.S_ROTOR:dyn.S_ROTOR + 4] = cfg.mass_kg * (9.81 - 3.0) / 4
+        env.set_state(s0)
         env.step(np.array([0.0, 0.0, -1.0, 0.0], np.float32))
         info_c = env.state_vector
         dv = info_c[dyn.S_VEL + 2] - s0[dyn.S_VEL + 2]

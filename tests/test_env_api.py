@@ -295,7 +295,7 @@ def test_blitted_frames_equal_a_fresh_full_draw():
         env.step(np.array([0.3, -0.2, 0.1, 0.0], np.float32))
         frames.append(env.render())
         if k in (0, 11):
-            fresh = TunnelRenderer(u.config).draw(u._state[0], u._refp[0], np.array(u._trail))
+            fresh = TunnelRenderer(u.config).draw(u.state_vector, u._refp[0], np.array(u._trail))
             np.testing.assert_array_equal(frames[-1], fresh)
     assert not np.array_equal(frames[0], frames[-1])  # the picture moves
     # A full draw the renderer did not ask for (a window expose or resize in "human")
@@ -321,3 +321,59 @@ def test_case_one_cost_is_leaving_the_sphere():
         if terminated:
             break
     assert seen == {0.0, 1.0}
+
+
+def test_set_state_of_its_own_state_changes_nothing():
+    """set_state(state_vector) returns the observation the last step returned and the
+    episode goes on exactly as without it (reference, noise key and counters stay)."""
+    envs = [gym.make("TunnelFlight-v0", randomize=True).unwrapped for _ in range(2)]
+    for e in envs:
+        e.reset(seed=7)
+    a = np.array([0.3, -0.2, 0.1, 0.2], np.float32)
+    for _ in range(5):
+        obs, *_ = envs[0].step(a)
+        envs[1].step(a)
+    obs_set, info_set = envs[1].set_state(envs[1].state_vector)
+    np.testing.assert_array_equal(obs_set, obs)
+    assert set(info_set) == set(INFO_SPEC)
+    for _ in range(5):
+        np.testing.assert_array_equal(envs[0].step(a)[0], envs[1].step(a)[0])
+
+
+def test_set_state_puts_the_vehicle_where_asked():
+    env = gym.make("TunnelFlight-v0").unwrapped
+    env.reset(seed=0)
+    s = env.state_vector
+    s[0:3] = (5.0, 0.5, 1.5)
+    s[3:6] = (0.1, 0.0, -0.2)
+    obs, info = env.set_state(s)
+    np.testing.assert_allclose(obs[env.obs_layout["pos_m"]], (5.0, 0.5, 1.5), rtol=1e-7)
+    np.testing.assert_allclose(obs[env.obs_layout["vel_mps"]], (0.1, 0.0, -0.2), rtol=1e-7)
+    np.testing.assert_array_equal(env.state_vector, s)
+    assert info["min_clearance_m"] == pytest.approx(min(info["clearance_m"]))
+    s[0:3] = (5.0, 1.0, 0.01)  # through the ground: the next step reports the collision
+    env.set_state(s)
+    *_, terminated, _, info = env.step(np.zeros(4, np.float32))
+    assert terminated and TERMINATION_NAMES[info["termination"]] == "collision"
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda s: s[:-1], r"shape \(40,\)"),
+    (lambda s: np.where(np.arange(s.size) == 4, np.nan, s), r"finite.*entry 4 \(vel_mps\)"),
+    (lambda s: np.where(np.arange(s.size) == 6, 0.5, s), r"quat_wxyz.*unit norm"),
+    (lambda s: np.where(np.arange(s.size) == 37, 2.5, s), r"step.*whole number"),
+    (lambda s: np.where(np.arange(s.size) == 37, -1.0, s), r"step.*whole number"),
+])
+def test_set_state_refuses_bad_rows_naming_the_entry(change, message):
+    env = gym.make("TunnelFlight-v0").unwrapped
+    env.reset(seed=0)
+    before = env.state_vector
+    with pytest.raises(ValueError, match=message):
+        env.set_state(change(env.state_vector))
+    np.testing.assert_array_equal(env.state_vector, before)  # untouched
+
+
+def test_set_state_before_reset_is_a_clear_runtime_error():
+    env = gym.make("TunnelFlight-v0").unwrapped
+    with pytest.raises(RuntimeError, match="reset"):
+        env.set_state(np.zeros(40))

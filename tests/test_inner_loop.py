@@ -21,7 +21,9 @@ TILT = math.pi / 10
 def _env(z_m=1.0, **kw):
     env = gym.make("TunnelFlight-v0", task="bounding", **NO_EFFECTS, **kw).unwrapped
     env.reset(seed=0)
-    env._state[0, 0:3] = (2.0, 1.0, z_m)
+    s = env.state_vector
+    s[0:3] = (2.0, 1.0, z_m)
+    env.set_state(s)
     return env
 
 
@@ -55,7 +57,7 @@ def test_horizontal_command_is_delivered_whatever_the_vertical(az):
 
 def test_per_axis_tilt_limit_holds_at_every_substep_and_altitude_is_held():
     env = _fine_env()
-    z0 = env._state[0, 2]
+    z0 = env.state_vector[2]
     worst = 0.0
     for k in range(18):  # +-1 on x and y, flipped every 0.3 s
         sign = 1.0 if (k // 3) % 2 == 0 else -1.0
@@ -65,7 +67,7 @@ def test_per_axis_tilt_limit_holds_at_every_substep_and_altitude_is_held():
             worst = max(worst, abs(obs[6]), abs(obs[7]))
     assert worst <= TILT
     assert worst > 0.9 * TILT  # the command does ask for the limit
-    assert abs(env._state[0, 2] - z0) < 0.03  # altitude held within 3 cm
+    assert abs(env.state_vector[2] - z0) < 0.03  # altitude held within 3 cm
 
 
 def test_yaw_angle_is_held_at_zero_command_and_recovers():

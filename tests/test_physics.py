@@ -125,7 +125,9 @@ def test_symmetric_walls_give_symmetric_forces():
     for y in (0.30, 2.0 - 0.30):
         env = _make(**kw)
         env.reset(seed=0)
-        env._state[0, 1] = y
+        s = env.state_vector
+        s[1] = y
+        env.set_state(s)
         _, _, _, _, info = env.step(np.zeros(4, np.float32))
         forces.append(info["force_sidewall_n"])
     assert forces[0][1] < 0 < forces[1][1]
@@ -236,17 +238,16 @@ def test_observation_lookahead_matches_the_reference_function(task):
 
     env = _make(task=task, randomize=True)
     env.reset(seed=4)
-    obs = np.zeros(env.obs_layout.size, np.float32)
-    info = np.zeros(dyn.INFO_SIZE)
+    s = env.state_vector
     for t in np.arange(0.0, 102.0, 0.37):  # crosses every Case III segment boundary
-        env._state[0, dyn.S_TIME] = t
-        dyn.observe_one(env._state[0], env._params, env._refp[0], obs, info)
-        p = env._state[0, :3]
+        s[dyn.S_TIME] = t
+        obs, info = env.set_state(s)
+        p = s[:3]
         ref = np.array([ref_position(env._refp[0], TASK_CODE[task], t + i * 0.1)
                         for i in range(21)])
         # float32 rounding of p_ref - p; the bounding rows use angle addition (~1e-15).
         np.testing.assert_allclose(env.obs_layout.ref_rel(obs), ref - p, atol=2e-6)
-        np.testing.assert_allclose(info[dyn.I_REFPOS:dyn.I_REFPOS + 3], ref[0], atol=0)
+        np.testing.assert_allclose(info["ref_pos_m"], ref[0], atol=0)
 
 
 def test_rk4_converges_at_fourth_order():

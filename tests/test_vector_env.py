@@ -126,3 +126,41 @@ def test_vector_render_gives_one_frame_per_env():
     frames = envs.render()
     assert len(frames) == 2 and all(f.dtype == np.uint8 and f.ndim == 3 for f in frames)
     envs.close()
+
+
+def test_set_state_of_one_row_equals_the_single_env_set_state():
+    n = 3
+    envs = make_vec(n, task="proximity")
+    envs.reset(seed=10)
+    single = gym.make("TunnelFlight-v0", task="proximity").unwrapped
+    single.reset(seed=11)  # sub-env 1's seed
+    s = single.state_vector
+    s[1:3] = (0.4, 0.3)
+    obs1, _ = single.set_state(s)
+    obs, infos = envs.unwrapped.set_state(s, env_index=1)
+    np.testing.assert_array_equal(obs[1], obs1)
+    np.testing.assert_array_equal(envs.unwrapped.state_vectors[1], s)
+    a = np.tile(np.array([0.2, 0.1, -0.1, 0.0], np.float32), (n, 1))
+    for _ in range(4):
+        np.testing.assert_array_equal(envs.step(a)[0][1], single.step(a[1])[0])
+
+
+def test_set_state_of_all_rows_and_bad_input():
+    n = 2
+    envs = make_vec(n).unwrapped
+    with pytest.raises(RuntimeError, match="reset"):
+        envs.set_state(np.zeros((n, 40)))
+    envs.reset(seed=0)
+    rows = envs.state_vectors
+    rows[:, 2] = (0.5, 1.5)
+    obs, _ = envs.set_state(rows)
+    np.testing.assert_allclose(obs[:, LAYOUT["pos_m"]][:, 2], (0.5, 1.5), rtol=1e-7)
+    with pytest.raises(ValueError, match=r"shape \(2, 40\)"):
+        envs.set_state(rows[0])
+    with pytest.raises(ValueError, match="env_index"):
+        envs.set_state(rows[0], env_index=2)
+    bad = rows.copy()
+    bad[1, 0] = np.inf
+    with pytest.raises(ValueError, match=r"row 1, entry 0 \(pos_m\)"):
+        envs.set_state(bad)
+    np.testing.assert_array_equal(envs.state_vectors, rows)  # untouched

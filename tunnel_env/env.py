@@ -10,9 +10,11 @@ from gymnasium import spaces
 
 from tunnel_env import dynamics as dyn
 from tunnel_env.config import TunnelFlightConfig
-from tunnel_env.info import build_info
+from tunnel_env.info import I_BADMASK, I_REWARD, I_TERM, INFO_SIZE, build_info
 from tunnel_env.layout import ObsLayout
+from tunnel_env.params import pack_params
 from tunnel_env.scenarios import REF_SIZE, build_reference
+from tunnel_env.state import STATE_SIZE, check_state, initial_state
 
 
 def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
@@ -25,7 +27,7 @@ def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
     """
     key = np.uint64(rng.integers(0, 2**63, dtype=np.int64))
     refp, start = build_reference(config, rng)
-    return key, dyn.initial_state(config, start), refp
+    return key, initial_state(config, start), refp
 
 
 def fix_task(fixed_task: str | None, kwargs: dict[str, Any], env_id: str) -> dict[str, Any]:
@@ -152,14 +154,15 @@ class TunnelFlightEnv(gym.Env):
         self.observation_space = spaces.Box(
             -bound, bound, (self.obs_layout.size,), np.float32
         )
-        self._params = dyn.pack_params(self.config)
-        self._state = np.zeros((1, dyn.STATE_SIZE))
+        self._params = pack_params(self.config)
+        self._state = np.zeros((1, STATE_SIZE))
         self._refp = np.zeros((1, REF_SIZE))
         self._keys = np.zeros(1, dtype=np.uint64)
         self._act = np.zeros((1, 4))
         self._obs = np.zeros((1, self.obs_layout.size), dtype=np.float32)
-        self._info = np.zeros((1, dyn.INFO_SIZE))
+        self._info = np.zeros((1, INFO_SIZE))
         self._needs_reset = True
+        self._was_reset = False  # set_state() before the first reset() is refused
         self._renderer = None
         self._trail: list[np.ndarray] = []
 
@@ -180,6 +183,7 @@ class TunnelFlightEnv(gym.Env):
         self._refp[0] = refp
         dyn.observe_batch(self._state, self._params, self._refp, self._obs, self._info)
         self._needs_reset = False
+        self._was_reset = True
         self._trail = [self._state[0, :3].copy()]
         if self.render_mode == "human":
             self.render()
@@ -202,10 +206,10 @@ class TunnelFlightEnv(gym.Env):
         dyn.step_batch(self._state, self._params, self._refp, self._act, self._keys,
                        self._obs, self._info)
         buf = self._info[0].copy()
-        if buf[dyn.I_BADMASK] != 0.0:
+        if buf[I_BADMASK] != 0.0:
             bad = [j for j in range(4) if not np.isfinite(a[j])]
             raise ValueError(f"action entries {bad} are NaN or inf: {a.tolist()}")
-        terminated = buf[dyn.I_TERM] != 0.0
+        terminated = buf[I_TERM] != 0.0
         if terminated:
             self._needs_reset = True
         if self.render_mode is not None:
@@ -213,7 +217,7 @@ class TunnelFlightEnv(gym.Env):
             if self.render_mode == "human":
                 self.render()
         # truncated=False: the time limit is the TimeLimit wrapper's job.
-        return self._obs[0].copy(), float(buf[dyn.I_REWARD]), bool(terminated), False, \
+        return self._obs[0].copy(), float(buf[I_REWARD]), bool(terminated), False, \
             self._make_info(buf)
 
     @staticmethod
@@ -224,8 +228,31 @@ class TunnelFlightEnv(gym.Env):
     # ------------------------------------------------------------------------------
     @property
     def state_vector(self) -> np.ndarray:
-        """Copy of the full simulator state row (see ``dynamics.S_*`` for the layout)."""
+        """Copy of the full simulator state row (layout ``tunnel_env.state.STATE_FIELDS``)."""
         return self._state[0].copy()
+
+    def set_state(self, state) -> tuple[np.ndarray, dict[str, Any]]:
+        """Replace the simulator state row within the current episode (its reference,
+        noise key and seed stay), e.g. to start from a chosen pose::
+
+            s = env.unwrapped.state_vector
+            s[0:3] = (2.0, 0.3, 0.2)  # position, m (layout: tunnel_env.state)
+            obs, info = env.unwrapped.set_state(s)
+
+        :param state: ``(STATE_SIZE,)`` row as ``state_vector`` returns it.
+        :return: (observation, info) of the new state, as ``reset`` returns them.
+        :raises RuntimeError: before ``reset()`` (there is no episode to put it in).
+        :raises ValueError: wrong shape, NaN/inf, a non-unit quaternion, or a step
+            counter that is not a whole number >= 0 (named).
+        """
+        if not self._was_reset:
+            raise RuntimeError("call reset() before set_state(): the episode's reference "
+                               "and noise key are drawn at reset")
+        self._state[0] = check_state(state, (STATE_SIZE,))
+        dyn.observe_batch(self._state, self._params, self._refp, self._obs, self._info)
+        self._needs_reset = False
+        self._trail = [self._state[0, :3].copy()]
+        return self._obs[0].copy(), self._make_info(self._info[0].copy())
 
     def render(self):
         if self.render_mode is None:

@@ -20,9 +20,9 @@ import numpy as np
 from matplotlib.patches import Circle
 from numba import njit
 
-from tunnel_env import dynamics as dyn
 from tunnel_env.geometry import ARM_SIGN_X, ARM_SIGN_Y, rotation_from_quat
-from tunnel_env.scenarios import TASK_CODE, ref_position, sphere_center
+from tunnel_env.scenarios import TASK_BOUNDING, TASK_CODE, ref_position, sphere_center
+from tunnel_env.state import S_POS, S_QUAT, S_TIME
 
 VIEW_HALF_LENGTH_M = 3.0  # the side view shows x within this distance of the vehicle
 PAST_REFERENCE_STEPS = 50  # control steps of reference drawn behind the vehicle
@@ -194,7 +194,7 @@ class TunnelRenderer:
                 line("o", color="k", ms=3),  # centre
             ]
             self._artists[view] = lines
-            if self._task == TASK_CODE["bounding"]:
+            if self._task == TASK_BOUNDING:
                 circ = Circle((0.0, 0.0), c.sphere_radius_m, fill=False, color="tab:orange",
                               label="safe sphere", animated=True)
                 ax.add_patch(circ)
@@ -213,9 +213,9 @@ class TunnelRenderer:
     def draw(self, state: np.ndarray, refp: np.ndarray, trail: np.ndarray) -> np.ndarray:
         """Draw the state row, its reference row and the trail (n, 3); return RGB pixels."""
         c = self.config
-        p = state[dyn.S_POS:dyn.S_POS + 3]
-        t = float(state[dyn.S_TIME])
-        rot = np.array(rotation_from_quat(*state[dyn.S_QUAT:dyn.S_QUAT + 4])).reshape(3, 3)
+        p = state[S_POS:S_POS + 3]
+        t = float(state[S_TIME])
+        rot = np.array(rotation_from_quat(*state[S_QUAT:S_QUAT + 4])).reshape(3, 3)
         times = np.arange(-PAST_REFERENCE_STEPS, c.lookahead_steps + 1) * c.control_dt_s + t
         ref = np.array([ref_position(refp, self._task, max(tt, 0.0)) for tt in times])
         d = c.arm_length_m / math.sqrt(2.0)
@@ -228,7 +228,7 @@ class TunnelRenderer:
         arm_pts = np.concatenate([np.broadcast_to(p, (4, 1, 3)), hubs[:, None], gap], 1)
         rim_pts = np.concatenate([hubs[:, None] + circle[None], gap], 1)
         arm_pts, rim_pts = arm_pts.reshape(-1, 3), rim_pts.reshape(-1, 3)
-        sphere = np.array(sphere_center(refp, t)) if self._task == TASK_CODE["bounding"] else None
+        sphere = np.array(sphere_center(refp, t)) if self._task == TASK_BOUNDING else None
         trail = np.asarray(trail).reshape(-1, 3)
         n = PAST_REFERENCE_STEPS
         for view, (i, j) in (("side", (0, 2)), ("cross", (1, 2))):

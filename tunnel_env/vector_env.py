@@ -24,9 +24,11 @@ from gymnasium.vector.utils import batch_space
 from tunnel_env import dynamics as dyn
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.env import draw_episode, fix_task, observation_bound
-from tunnel_env.info import build_infos
+from tunnel_env.info import I_REWARD, I_TERM, INFO_SIZE, build_infos
 from tunnel_env.layout import ObsLayout
+from tunnel_env.params import pack_params
 from tunnel_env.scenarios import REF_SIZE
+from tunnel_env.state import STATE_SIZE, check_state
 
 # Below this many envs the serial kernel is used: thread wake-up and barrier costs
 # (hundreds of microseconds when the cores are shared) exceed the work (measured with
@@ -72,8 +74,8 @@ class TunnelFlightVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
         n = self.num_envs
-        self._params = dyn.pack_params(self.config)
-        self._states = np.zeros((n, dyn.STATE_SIZE))
+        self._params = pack_params(self.config)
+        self._states = np.zeros((n, STATE_SIZE))
         self._refps = np.zeros((n, REF_SIZE))
         self._keys = np.zeros(n, dtype=np.uint64)
         self._actions = np.zeros((n, 4))
@@ -114,7 +116,7 @@ class TunnelFlightVectorEnv(VectorEnv):
         returns is then the caller's own, with no copy (the kernel writes every entry
         that is read)."""
         return (np.empty((self.num_envs, self.obs_layout.size), dtype=np.float32),
-                np.empty((self.num_envs, dyn.INFO_SIZE)))
+                np.empty((self.num_envs, INFO_SIZE)))
 
     def _reset_row(self, i: int) -> None:
         key, state, refp = draw_episode(self.config, self._rngs[i])
@@ -151,7 +153,7 @@ class TunnelFlightVectorEnv(VectorEnv):
         kernel(self._states, self._params, self._refps, self._actions, self._keys,
                obs, buf, self._active)
         active = self._active.astype(bool)
-        terminated = (buf[:, dyn.I_TERM] != 0.0) & active
+        terminated = (buf[:, I_TERM] != 0.0) & active
         self._elapsed += 1
         self._elapsed[resets] = 0
         if self.max_episode_steps is None:
@@ -159,7 +161,7 @@ class TunnelFlightVectorEnv(VectorEnv):
         else:
             truncated = (self._elapsed >= self.max_episode_steps) & ~terminated & active
         self._needs_reset = terminated | truncated
-        rewards = buf[:, dyn.I_REWARD].copy()
+        rewards = buf[:, I_REWARD].copy()
         return obs, rewards, terminated, truncated, self._make_infos(buf)
 
     def _make_infos(self, buf: np.ndarray) -> dict[str, Any]:
@@ -173,8 +175,44 @@ class TunnelFlightVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------
     @property
     def state_vectors(self) -> np.ndarray:
-        """Copy of the simulator state rows (num_envs, STATE_SIZE)."""
+        """Copy of the simulator state rows (num_envs, STATE_SIZE); layout
+        ``tunnel_env.state.STATE_FIELDS``."""
         return self._states.copy()
+
+    def set_state(self, states, env_index: int | None = None):
+        """Replace simulator state rows within the current episodes (references, noise
+        keys, seeds and elapsed steps stay). A replaced row whose episode had ended is
+        live again: the next step advances it rather than resetting it, and its elapsed
+        steps count from 0.
+
+        :param states: ``(num_envs, STATE_SIZE)`` rows as ``state_vectors`` returns
+            them, or one ``(STATE_SIZE,)`` row when ``env_index`` is given.
+        :param env_index: the one sub-env to set, or None for all.
+        :return: (observations (N, size), infos) of every sub-env's current state, as
+            ``reset`` returns them.
+        :raises RuntimeError: before ``reset()``.
+        :raises ValueError: wrong shape or index, NaN/inf, a non-unit quaternion, or a
+            step counter that is not a whole number >= 0 (named).
+        """
+        if not self._was_reset:
+            raise RuntimeError("call reset() before set_state(): the episodes' references "
+                               "and noise keys are drawn at reset")
+        if env_index is None:
+            self._states[:] = check_state(states, (self.num_envs, STATE_SIZE), "states")
+            rows = np.arange(self.num_envs)
+        else:
+            if (not isinstance(env_index, (int, np.integer)) or isinstance(env_index, bool)
+                    or not 0 <= env_index < self.num_envs):
+                raise ValueError(f"env_index must be an int in [0, {self.num_envs}), "
+                                 f"got {env_index!r}")
+            self._states[env_index] = check_state(states, (STATE_SIZE,))
+            rows = np.array([env_index])
+        ended = rows[self._needs_reset[rows]]
+        self._elapsed[ended] = 0
+        self._needs_reset[rows] = False
+        obs, buf = self._new_buffers()
+        dyn.observe_batch(self._states, self._params, self._refps, obs, buf)
+        return obs, self._make_infos(buf)
 
     def render(self):
         if self.render_mode is None:
