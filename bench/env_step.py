@@ -1,6 +1,8 @@
 """Step throughput of TunnelFlight-v0 against Pendulum-v1, and of the vector env.
 
     python bench/env_step.py [--repeats 7] [--steps 20000] [--vec-steps 200] [--vector-only]
+    python bench/env_step.py --against DIR [--rounds 5]   # this tree vs the one at DIR
+
 
 Both single envs are made with ``gym.make`` (same wrappers: TimeLimit, OrderEnforcing,
 PassiveEnvChecker). Pendulum gets a zero action; TunnelFlight (all effects on, the
@@ -11,13 +13,24 @@ resets are not). Repeats alternate between the two envs so that load from other
 processes hits both alike; medians are reported, wall time and CPU time
 (``process_time``, which excludes waiting for other processes on a shared machine).
 The vector env is made with ``gym.make_vec(..., vectorization_mode="vector_entry_point")``.
+
+``--against DIR`` compares this tree's ``tunnel_env`` with the one in DIR (e.g. an
+earlier commit exported with ``git archive COMMIT | tar -x -C DIR``): each round runs
+the single-env step and the vector env once per tree, alternating, each in a fresh
+interpreter with ``PYTHONPATH`` set to its tree (the measuring code is this file for
+both), and reports the medians over rounds and their ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numba
@@ -119,6 +132,57 @@ def vector_env_rates(args) -> None:
               f"env-step (all threads), terminations per env-step {term:.4f}")
 
 
+def _measure_in(tree: Path, what: str, args) -> dict:
+    """One measurement in a fresh interpreter whose ``tunnel_env`` is ``tree``'s."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    cmd = [sys.executable, __file__, "--worker", what, "--steps", str(args.steps),
+           "--vec-steps", str(args.vec_steps), "--num-envs", *map(str, args.num_envs)]
+    done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"measurement {what!r} in {tree} failed:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def worker(args) -> None:
+    """The ``--worker`` side of ``--against``: print one measurement as JSON."""
+    import tunnel_env as te
+
+    out = {"tunnel_env": str(Path(te.__file__).resolve().parent)}
+    if args.worker == "single":
+        out["single"] = time_single("TunnelFlight-v0", args.steps, tracking_law)
+    else:
+        out["vector"] = {str(n): time_vector(n, max(args.vec_steps, 20000 // n), 1)[:2]
+                         for n in args.num_envs}
+    print(json.dumps(out))
+
+
+def compare_trees(args) -> None:
+    """This tree against ``args.against``, alternating rounds (see the module doc)."""
+    here = Path(__file__).resolve().parent.parent
+    trees = {"this": here, "against": Path(args.against).resolve()}
+    rows: dict[str, dict[str, list]] = {k: {} for k in trees}
+    for r in range(args.rounds):
+        order = list(trees) if r % 2 == 0 else list(trees)[::-1]  # alternate who goes first
+        for what in ("single", "vector"):
+            for name in order:
+                m = _measure_in(trees[name], what, args)
+                if r == 0 and what == "single":
+                    print(f"{name:8s} tree: tunnel_env from {m['tunnel_env']}")
+                if what == "single":
+                    rows[name].setdefault("single", []).append(m["single"])
+                else:
+                    for n, v in m["vector"].items():
+                        rows[name].setdefault(n, []).append(v)
+    print(f"medians over {args.rounds} rounds (wall rate, CPU us per env-step); ratio = this / against")
+    for key in rows["this"]:
+        label = "single env (gym.make)" if key == "single" else f"vector env {key:>5s} envs"
+        rate = {k: statistics.median(v[0] for v in rows[k][key]) for k in trees}
+        cpu = {k: statistics.median(v[1] for v in rows[k][key]) for k in trees}
+        print(f"{label:26s} this {rate['this']:10.0f}/s {cpu['this']:7.2f} us | against "
+              f"{rate['against']:10.0f}/s {cpu['against']:7.2f} us | rate ratio "
+              f"{rate['this'] / rate['against']:.3f}, CPU ratio {cpu['this'] / cpu['against']:.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
@@ -126,7 +190,17 @@ def main() -> None:
     ap.add_argument("--vec-steps", type=int, default=200)
     ap.add_argument("--num-envs", type=int, nargs="*", default=[1, 64, 1024, 4096])
     ap.add_argument("--vector-only", action="store_true", help="skip the single-env comparison")
+    ap.add_argument("--against", metavar="DIR",
+                    help="compare with the tunnel_env of another tree (e.g. a git archive of a commit)")
+    ap.add_argument("--rounds", type=int, default=5, help="alternating rounds of --against")
+    ap.add_argument("--worker", choices=("single", "vector"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        worker(args)
+        return
+    if args.against:
+        compare_trees(args)
+        return
     if not args.vector_only:
         single_env_comparison(args)
     vector_env_rates(args)
