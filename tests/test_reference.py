@@ -16,7 +16,7 @@ import pytest
 
 import tunnel_env  # noqa: F401
 from tunnel_env import reference
-from tunnel_env.state import STATE_SLICES, S_STEP, S_TIME
+from tunnel_env.state import S_STEP, S_TIME, STATE_SLICES
 
 ALL_EFFECTS = dict(ground_effect=True, ceiling_effect=True, sidewall_effect=True,
                    corner_effect=True, wind=True)

@@ -24,7 +24,7 @@ from tunnel_env.aero import (
 )
 from tunnel_env.geometry import ARM_SIGN_X, ARM_SIGN_Y, SPIN_SIGN
 from tunnel_env.noise import CHANNELS_PER_SUBSTEP, uniforms_reference
-from tunnel_env.state import STATE_SLICES, S_TIME, S_YAWANG, S_YAWREF
+from tunnel_env.state import S_TIME, S_YAWANG, S_YAWREF, STATE_SLICES
 
 E_Z = np.array([0.0, 0.0, 1.0])
 FORCE_ROWS = ("ground", "ceiling", "sidewall", "corner", "wind")  # rows of the forces array
