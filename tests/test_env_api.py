@@ -377,3 +377,27 @@ def test_set_state_before_reset_is_a_clear_runtime_error():
     env = gym.make("TunnelFlight-v0").unwrapped
     with pytest.raises(RuntimeError, match="reset"):
         env.set_state(np.zeros(40))
+
+
+def test_single_and_vector_info_builders_agree_key_by_key():
+    """build_info (generated from the info table for speed) is row i of build_infos."""
+    from tunnel_env.info import (
+        I_COLLISION,
+        I_SURFACE,
+        INFO_KEYS,
+        INFO_SIZE,
+        build_info,
+        build_infos,
+    )
+
+    rng = np.random.default_rng(0)
+    rows = rng.uniform(-2.0, 2.0, (6, INFO_SIZE))
+    rows[:, I_COLLISION] = (0.0, 1.0, 0.0, 1.0, 1.0, 0.0)
+    rows[:, I_SURFACE] = (-1.0, 0.0, 2.0, 3.0, 1.0, -1.0)
+    many = build_infos(rows)
+    for i in range(len(rows)):
+        one = build_info(rows[i].copy())
+        assert tuple(one) == INFO_KEYS
+        for k in INFO_KEYS:
+            assert np.asarray(one[k]).dtype == np.asarray(many[k][i]).dtype, k
+            np.testing.assert_array_equal(one[k], many[k][i], err_msg=k)
