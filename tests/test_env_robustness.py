@@ -51,7 +51,9 @@ def test_random_and_extreme_actions_never_raise_or_give_nan(kwargs):
 @settings(max_examples=25, deadline=None)
 @given(
     mass=st.floats(0.5, 5.0),
-    radius=st.floats(0.05, 0.15),
+    # below 0.15 m: at width 1.5 m a 0.15 m rotor leaves exactly the default 0.4 m sphere
+    # radius, which the config refuses (the sphere must fit with room to spare)
+    radius=st.floats(0.05, 0.149),
     width=st.floats(1.5, 4.0),
     physics_hz=st.sampled_from([100, 200, 400]),
     task=st.sampled_from(["bounding", "hover", "proximity"]),

@@ -17,8 +17,8 @@ _FROM_INFO = ("COLLISION_SURFACE_NAMES", "INFO_SPEC", "TERMINATION_NAMES")
 
 
 def __getattr__(name: str):
-    # The info names live beside the kernel's info layout (tunnel_env.info imports numba);
-    # loaded on first use so that `import tunnel_env` stays light.
+    # The info names live beside the kernel's info-row table in tunnel_env.info, loaded
+    # on first use so that `import tunnel_env` (registration only) stays light.
     if name in _FROM_INFO:
         from tunnel_env import info
 
