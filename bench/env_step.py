@@ -168,11 +168,11 @@ def compare_trees(args) -> None:
                 m = _measure_in(trees[name], what, args)
                 if r == 0 and what == "single":
                     print(f"{name:8s} tree: tunnel_env from {m['tunnel_env']}")
-                if what == "single":
-                    rows[name].setdefault("single", []).append(m["single"])
-                else:
-                    for n, v in m["vector"].items():
-                        rows[name].setdefault(n, []).append(v)
+                got = {"single": m["single"]} if what == "single" else m["vector"]
+                for key, v in got.items():
+                    rows[name].setdefault(key, []).append(v)
+                print(f"  round {r + 1} {name:8s} " + ", ".join(
+                    f"{key}: {v[0]:.0f}/s {v[1]:.2f} us" for key, v in got.items()), flush=True)
     print(f"medians over {args.rounds} rounds (wall rate, CPU us per env-step); ratio = this / against")
     for key in rows["this"]:
         label = "single env (gym.make)" if key == "single" else f"vector env {key:>5s} envs"
