@@ -1,15 +1,13 @@
 """The physics of one control step: ``n_substeps`` substeps on one env's state row.
 
-Per substep (dt = physics_dt_s), inputs held constant over it (ZOH):
- 1. inner loop (tunnel_env/inner_loop.py): acceleration command -> attitude target ->
-    torques -> thrust-priority mixer -> first-order motor lag (exact exponential step).
- 2. noise: wind and sidewall Ornstein-Uhlenbeck states advance with counter-based,
-    standardised-uniform innovations (tunnel_env/noise.py).
- 3. aero per rotor (tunnel_env/aero.py): thrust_i x (1 + k (ground ratio - 1 + ceiling
-    ratio - 1)), the sidewall pull at the rotor hub, k the corner gain; wind force m w.
- 4. RK4 of the rigid body (tunnel_env/rigid_body.py).
-The substep stops early at a collision. tunnel_env/reference.py states one substep in
-NumPy vector form; tests/test_reference.py checks this code against it.
+This is the hot loop, so it is written for the compiler: the state is read into
+locals once and written back once, the rotors are unrolled, and every helper is
+inlined; the physics it computes is stated readably in tunnel_env/reference.py and
+checked against this code by tests/test_reference.py. Each substep, with its inputs
+held (zero-order hold): the inner loop turns the command into rotor thrusts
+(tunnel_env/inner_loop.py), the wind and sidewall noise states advance
+(tunnel_env/noise.py), each rotor's proximity effects are applied (tunnel_env/aero.py),
+and RK4 advances the rigid body (tunnel_env/rigid_body.py); it stops at a collision.
 """
 
 from __future__ import annotations
