@@ -1,0 +1,520 @@
+"""The shield's certificate and filter, compiled: one call filters a whole batch.
+
+An action is *certified* when, after holding it for one control period under the worst
+disturbance, a known backup (full braking, then at rest) keeps every constraint for all
+later time under the shield's model (docs/shield.md). Horizontally the model is the
+inner loop itself, reduced per world axis: the tilt behind the square-root angle law,
+the rate loop, the torque limits shared through the mixer's headroom and the motor lag,
+rolled out at ROLLOUT_STEP_S; the disturbance enters the position as d t^2 / 2 (the
+rollout does not depend on position, so the worst case along a surface normal is the
+bound pushing toward it). Vertically the collective acts through the motor lag alone,
+so the stopping point of the lag-shifted state s~ = s + tau v, v~ = v + tau a (exact
+double integrator in the command, drifting by tau d) is used in closed form. Case I
+bounds the vehicle inside a box (x, y, z extents about the moving centre) and certifies
+the sphere when the box's half-diagonal fits.
+
+When the agent's action is not certified, the filter moves it toward the backup along
+the segment between them and returns the certified point closest to the agent's
+(bisection; vertical first, then horizontal, then the sphere jointly). When not even
+the backup is certified (a state the model says cannot be saved, or one outside its
+assumptions) it applies the backup and reports the step uncertified.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from tunnel_env.inner_loop import sqrt_rate, tilt_scale
+from tunnel_env.safety.model import BRAKE_STEP_S, M, ROLLOUT_HORIZON_S, ROLLOUT_STEP_S
+
+_M_DT, _M_G = M["dt_s"], M["gravity_mps2"]
+_M_AX, _M_AY, _M_AZ, _M_AYAW = M["act_x"], M["act_y"], M["act_z"], M["act_yaw"]
+_M_TANP, _M_SINR, _M_COSR, _M_TLIM = M["tan_pitch"], M["sin_roll"], M["cos_roll"], M["tilt_limit_rad"]
+_M_KANG, _M_AANG, _M_RLIM, _M_KRATE, _M_TACC, _M_TMOT = (
+    M["att_gain"], M["att_accel"], M["att_rate_limit"], M["att_rate_gain"], M["att_torque_accel"],
+    M["motor_lag_s"])
+_M_ARM, _M_TMAX, _M_MASS, _M_IXY = M["mix_arm_m"], M["rotor_max_n"], M["mass_kg"], M["inertia_xy"]
+_M_LAGZ = M["lag_z_s"]
+_M_VERRH, _M_VERRZ = M["model_err_xy_mps"], M["model_err_z_mps"]
+_M_XLO, _M_XHI, _M_YLO, _M_YHI, _M_ZLO, _M_ZHI = (M["x_lo"], M["x_hi"], M["y_lo"], M["y_hi"], M["z_lo"],
+                                                 M["z_hi"])
+_M_DE, _M_BE = M["d_end"], M["brake_end"]
+_M_DW, _M_BW, _M_DG, _M_BG, _M_DC, _M_BC = (M["d_wall"], M["brake_wall"], M["d_ground"],
+                                           M["brake_ground"], M["d_ceiling"], M["brake_ceiling"])
+_M_SUC = M["suction_ceiling"]
+_M_SPUSHH, _M_SPUSHV, _M_SDH, _M_SDV, _M_SMARG = (M["sphere_push_h"], M["sphere_push_v"], M["sphere_d_h"],
+                                                 M["sphere_d_v"], M["sphere_margin"])
+_M_CG, _M_CC, _M_CW, _M_TILT = (M["min_clear_ground"], M["min_clear_ceiling"], M["min_clear_wall"],
+                                M["tilt_max_rad"])
+_M_YAWR, _M_HOLDYAW, _M_RES = M["yaw_rate_max"], M["hold_yaw"], M["reserve_m"]
+
+# Observation fields the kernel reads, packed by obs_index (ObsLayout names).
+OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "clearance_m",
+              "sphere_center_rel_m", "sphere_vel_mps", "sphere_radius_m")
+BISECTIONS = 7  # segment bisection steps: within 2^-7 of the closest certified point
+_N_ROLL = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
+_FM = {"contract", "arcp"}
+
+
+def obs_index(layout) -> np.ndarray:
+    """Start index of each OBS_FIELDS entry in the observation (int64)."""
+    return np.array([layout[name].start for name in OBS_FIELDS], dtype=np.int64)
+
+
+# ---- vertical: closed form --------------------------------------------------------------
+@njit(cache=True, fastmath=_FM, inline="always")
+def _extent(s, v, alpha, brake, dt, lag_d, v_err):
+    """Largest s (m) that lag-shifted (s, v) reaches under ``alpha`` (command + worst
+    disturbance toward +s) for ``dt``, then braking at ``brake`` until at rest; the shifted
+    position drifts by ``lag_d`` m/s over that time and ``v_err`` (m/s) is added to v."""
+    v = v + v_err
+    s1 = s + v * dt + 0.5 * alpha * dt * dt
+    v1 = v + alpha * dt
+    top = max(s, s1)
+    if v > 0.0 and v1 < 0.0:
+        top = max(top, s - v * v / (2.0 * alpha))  # the in-step peak; alpha < 0 here
+    t_rest = dt
+    if v1 > 0.0:
+        top = max(top, s1 + v1 * v1 / (2.0 * brake))
+        t_rest += v1 / brake
+    return top + lag_d * t_rest
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _vertical_margin(s, v, uz, lo, hi, d_lo, d_hi, b_lo, b_hi, mv):
+    """Margin (m, >= 0 certified) of lo <= s <= hi for vertical command uz."""
+    dt, lag, err = mv[_M_DT], mv[_M_LAGZ], mv[_M_VERRZ]
+    up = _extent(s, v, uz + d_hi, b_hi, dt, lag * d_hi, err)
+    down = _extent(-s, -v, -uz + d_lo, b_lo, dt, lag * d_lo, err)
+    return min(hi - up, -lo - down)
+
+
+# ---- horizontal: the attitude loop rolled out ------------------------------------------
+@njit(cache=True, fastmath=_FM, inline="always")
+def _tilt_target(u, fz, mv):
+    return min(mv[_M_TLIM], max(-mv[_M_TLIM], math.atan(u / fz)))
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _mix_accel(fz, mv):
+    """Roll + pitch angular acceleration the mixer's headroom allows at collective m fz (rad/s^2)."""
+    base = min(mv[_M_TMAX], mv[_M_MASS] * fz / 4.0)
+    head = min(mv[_M_TMAX] - base, base)
+    return 4.0 * mv[_M_ARM] * head / mv[_M_IXY]
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _att_error(dx, dy):
+    """Per-axis attitude error the angle loop sees for tilt errors (dx, dy) rad: the
+    geometric error vee(R_d^T R - R^T R_d) / 2 has magnitude sin(angle), not the angle."""
+    a = math.sqrt(dx * dx + dy * dy)
+    if a < 1e-9:
+        return dx, dy
+    k = math.sin(a) / a
+    return dx * k, dy * k
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _motor_factor(h, mv):
+    """1 - exp(-h / motor lag): the motor state's step toward a held input (1 without lag)."""
+    return 1.0 - math.exp(-h / mv[_M_TMOT]) if mv[_M_TMOT] > 0.0 else 1.0
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _att_step(t, w, al, goal, lim, h, km, mv):
+    """One rollout step of one tilt axis: angle law -> rate command -> rate loop (torque
+    limit ``lim`` rad/s^2) -> motor lag on the angular acceleration (``km`` = 1 - exp(-h /
+    motor lag), exact for a held input). Returns (t, w, al)."""
+    e = t - goal
+    r = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(math.sin(e), mv[_M_KANG], mv[_M_AANG])))
+    c = min(lim, max(-lim, mv[_M_KRATE] * (r - w)))
+    al += (c - al) * km
+    w += al * h
+    return t + w * h, w, al
+
+
+@njit(cache=True, fastmath=_FM)
+def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, mv, cs):
+    """Both horizontal axes under command (ux, uy) at collective fz for one control period,
+    sharing the mixer's headroom. cs <- end state (p, v, tilt, rate, motor state) per axis
+    and each axis' largest and smallest position over the period (no disturbance)."""
+    h = ROLLOUT_STEP_S
+    km = _motor_factor(h, mv)
+    gx, gy = _tilt_target(ux, fz, mv), _tilt_target(uy, fz, mv)
+    lim = _mix_accel(fz, mv)
+    ax_al = ay_al = 0.0
+    hi_x = lo_x = px
+    hi_y = lo_y = py
+    for _ in range(int(round(mv[_M_DT] / h))):
+        ex, ey = _att_error(tx - gx, ty - gy)
+        rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
+        ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
+        cx = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (rx - wx)))
+        cy = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (ry - wy)))
+        need = abs(cx) + abs(cy)
+        if need > lim:
+            cx *= lim / need
+            cy *= lim / need
+        ax_al += (cx - ax_al) * km
+        ay_al += (cy - ay_al) * km
+        wx += ax_al * h
+        wy += ay_al * h
+        tx += wx * h
+        ty += wy * h
+        vx += fz * math.tan(tx) * h
+        vy += fz * math.tan(ty) * h
+        px += vx * h
+        py += vy * h
+        hi_x, lo_x = max(hi_x, px), min(lo_x, px)
+        hi_y, lo_y = max(hi_y, py), min(lo_y, py)
+    cs[0], cs[1], cs[2], cs[3], cs[4] = px, vx, tx, wx, ax_al
+    cs[5], cs[6], cs[7], cs[8], cs[9] = py, vy, ty, wy, ay_al
+    cs[10], cs[11], cs[12], cs[13] = hi_x, lo_x, hi_y, lo_y
+
+
+@njit(cache=True, fastmath=_FM)
+def _side_extent(p, v, t, w, al, hi_c, lo_c, side, push, d, mv):
+    """Largest excursion toward ``side`` (+1: +axis, -1: -axis) of one horizontal axis, in
+    units of side * position: the candidate period (its extreme, hi_c / lo_c), then the
+    backup pushing away from ``side`` at ``push`` under the worst disturbance d (toward
+    ``side``) until the axis moves and accelerates away. (p, v, t, w, al): the nominal state after
+    the candidate period. The disturbance adds d tau^2 / 2 to the position and d tau to the
+    velocity, tau counted from the start of the candidate period."""
+    h = ROLLOUT_STEP_S
+    t0 = mv[_M_DT]
+    h = BRAKE_STEP_S
+    km = _motor_factor(h, mv)
+    ext = (hi_c if side > 0.0 else -lo_c) + 0.5 * d * t0 * t0
+    fz = mv[_M_G] - mv[_M_AZ]  # the smallest collective: the largest tilt, the slowest turn
+    goal = _tilt_target(-side * push, fz, mv)
+    lim = 0.5 * _mix_accel(fz, mv)  # each axis may get only half the headroom
+    tau = t0
+    for _ in range(_N_ROLL):
+        t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
+        v += fz * math.tan(t) * h
+        p += v * h
+        tau += h
+        q = side * p + 0.5 * d * tau * tau
+        ext = max(ext, q)
+        vq = side * v + d * tau
+        if vq <= 0.0 and side * fz * math.tan(t) + d <= 0.0:
+            return ext  # moving away and accelerating away: it only recedes from here
+    # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
+    return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+
+
+# Per-env state the margins read (indices into a small work vector).
+(_PX, _VX, _TX, _WX, _PY, _VY, _TY, _WY, _SZ, _VZ, _CPSI, _SPSI,
+ _EX, _EVX, _EY, _EVY, _ZS, _ZV, _RKEEP, _SPHERE) = range(20)
+_NST = 20
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _delivered(ux, uy, uz, cpsi, spsi, mv):
+    """World acceleration (m/s^2) the inner loop aims for under command (ux, uy, uz):
+    the horizontal part shrunk, in the yaw frame, to the tilt limits (inner_loop.tilt_scale)."""
+    fxb = cpsi * ux + spsi * uy
+    fyb = -spsi * ux + cpsi * uy
+    s = tilt_scale(fxb, fyb, mv[_M_G] + uz, mv[_M_TANP], mv[_M_SINR], mv[_M_COSR])
+    return s * ux, s * uy, uz
+
+
+@njit(cache=True, fastmath=_FM)
+def _wall_extent(cs, side, push, d, mv):
+    """The wall backup's excursion toward ``side`` (+1: +y): as _side_extent for y, with the
+    x tilt returning to level at the same time (the backup releases x), both axes sharing
+    the mixer's headroom. cs: the candidate period's end state (_candidate)."""
+    h = ROLLOUT_STEP_S
+    t0 = mv[_M_DT]
+    h = BRAKE_STEP_S
+    km = _motor_factor(h, mv)
+    p, v, t, w, al = cs[5], cs[6], cs[7], cs[8], cs[9]
+    tx, wx, alx = cs[2], cs[3], cs[4]
+    ext = (cs[12] if side > 0.0 else -cs[13]) + 0.5 * d * t0 * t0
+    fz = mv[_M_G] - mv[_M_AZ]
+    goal = _tilt_target(-side * push, fz, mv)
+    lim = _mix_accel(fz, mv)
+    tau = t0
+    vq = 0.0
+    for _ in range(_N_ROLL):
+        ex, ey = _att_error(tx, t - goal)
+        rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
+        ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
+        cx = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (rx - wx)))
+        cy = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (ry - w)))
+        need = abs(cx) + abs(cy)
+        if need > lim:
+            cx *= lim / need
+            cy *= lim / need
+        alx += (cx - alx) * km
+        al += (cy - al) * km
+        wx += alx * h
+        w += al * h
+        tx += wx * h
+        t += w * h
+        v += fz * math.tan(t) * h
+        p += v * h
+        tau += h
+        ext = max(ext, side * p + 0.5 * d * tau * tau)
+        vq = side * v + d * tau
+        if vq <= 0.0 and side * fz * math.tan(t) + d <= 0.0:
+            return ext  # moving away and accelerating away: it only recedes from here
+    return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+
+
+@njit(cache=True, fastmath=_FM)
+def _horizontal_extents(px, vx, py, vy, ux, uy, uz, push_x, push_y, d_x, d_y, st, mv, cs, out):
+    """out <- largest excursion toward +x, -x, +y, -y (as +-position) of command (ux, uy, uz)
+    for one period followed by braking, from position/velocity (px, vx, py, vy) and the
+    present tilt state; the model error ``model_err_xy_mps`` is added toward each side."""
+    dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
+    _candidate(px, vx, st[_TX], st[_WX], py, vy, st[_TY], st[_WY], dx, dy, mv[_M_G] + uz, mv, cs)
+    err = mv[_M_VERRH]
+    for k in range(2):
+        side = 1.0 if k == 0 else -1.0
+        e0 = err * mv[_M_DT]  # the error's displacement over the candidate period
+        out[k] = _side_extent(cs[0], cs[1] + side * err, cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0,
+                              side, push_x, d_x, mv)
+        out[2 + k] = _side_extent(cs[5], cs[6] + side * err, cs[7], cs[8], cs[9], cs[12] + e0,
+                                  cs[13] - e0, side, push_y, d_y, mv)
+
+
+@njit(cache=True, fastmath=_FM)
+def _margin_xy(ux, uy, uz, st, mv, cs, buf):
+    """Wall margin (m) of command (ux, uy, uz) then braking across the tunnel with the whole
+    horizontal push (the open ends are not surfaces: x is released by the backup)."""
+    dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
+    _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
+               mv[_M_G] + uz, mv, cs)
+    err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
+    push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
+    cs[6] += err
+    cs[12] += e0
+    up = _wall_extent(cs, 1.0, push, d, mv)
+    cs[6] -= 2.0 * err
+    cs[12] -= e0
+    cs[13] -= e0
+    down = _wall_extent(cs, -1.0, push, d, mv)
+    return min(mv[_M_YHI] - up, -mv[_M_YLO] - down)
+
+
+@njit(cache=True, fastmath=_FM)
+def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
+    """Case I margin (m^2, >= 0 certified): radius^2 - X^2 - Y^2 - Z^2 with X, Y, Z the
+    largest excursions from the moving centre (horizontal rollouts in relative coordinates,
+    each axis braking at an equal share of the horizontal push; vertical closed form).
+    +inf without a sphere."""
+    if st[_SPHERE] == 0.0:
+        return np.inf
+    push = mv[_M_SPUSHH] / math.sqrt(2.0)
+    _horizontal_extents(st[_EX], st[_EVX], st[_EY], st[_EVY], ux, uy, uz, push, push,
+                        mv[_M_DE], mv[_M_SDH], st, mv, cs, buf)
+    ex = max(buf[0], buf[1], 0.0)
+    ey = max(buf[2], buf[3], 0.0)
+    d, brake, dt = mv[_M_SDV], mv[_M_SPUSHV] - mv[_M_SDV], mv[_M_DT]
+    lag, verr = mv[_M_LAGZ], mv[_M_VERRZ]
+    ez = max(_extent(st[_ZS], st[_ZV], uz + d, brake, dt, lag * d, verr),
+             _extent(-st[_ZS], -st[_ZV], -uz + d, brake, dt, lag * d, verr), 0.0)
+    r = st[_RKEEP]
+    return r * r - ex * ex - ey * ey - ez * ez
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _margin_z(uz, st, mv):
+    """Ground and ceiling margin (m) of vertical command uz (ceiling suction grows with thrust)."""
+    d_up = mv[_M_DC] + mv[_M_SUC] * (mv[_M_G] + uz)
+    return _vertical_margin(st[_SZ], st[_VZ], uz, mv[_M_ZLO], mv[_M_ZHI], mv[_M_DG], d_up,
+                            mv[_M_BG], mv[_M_BC], mv)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _brake_sign(s, v, lo, hi):
+    """Sign of the backup's push on one axis: against the motion, or at (near) rest away
+    from the nearer limit. ``v`` is the velocity the axis will have when the push acts."""
+    if abs(v) > 0.05:
+        return -1.0 if v > 0.0 else 1.0
+    return -1.0 if hi - s < s - lo else 1.0
+
+
+@njit(cache=True, fastmath=_FM)
+def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
+    """Filter one action at observation ``o`` into ``out`` (4,); st, buf, cs, a0 are work
+    vectors. Returns (intervened, certified, correction)."""
+    dt, g = mv[_M_DT], mv[_M_G]
+    lag_z = mv[_M_LAGZ]
+    lx, ly, lz, lyaw = mv[_M_AX], mv[_M_AY], mv[_M_AZ], mv[_M_AYAW]
+    px, py, pz = o[oi[0]], o[oi[0] + 1], o[oi[0] + 2]
+    vx, vy, vz = o[oi[1]], o[oi[1] + 1], o[oi[1] + 2]
+    roll, pitch, yaw = o[oi[2]], o[oi[2] + 1], o[oi[2] + 2]
+    wb_x, wb_y = o[oi[3]], o[oi[3] + 1]
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cpsi, spsi = math.cos(yaw), math.sin(yaw)
+    st[_CPSI], st[_SPSI] = cpsi, spsi
+    # World tilt per axis: tan(tilt_x) = b_x / b_z for the body z axis b, and its rate
+    # from the body rates (db/dt = R (q, -p, 0)).
+    bxw, byw, bzw = cpsi * sp * cr + spsi * sr, spsi * sp * cr - cpsi * sr, cp * cr
+    dbx = cpsi * cp * wb_y - (cpsi * sp * sr - spsi * cr) * wb_x
+    dby = spsi * cp * wb_y - (spsi * sp * sr + cpsi * cr) * wb_x
+    tx, ty = math.atan2(bxw, bzw), math.atan2(byw, bzw)
+    st[_TX], st[_TY] = tx, ty
+    st[_WX], st[_WY] = dbx * math.cos(tx) ** 2 / bzw, dby * math.cos(ty) ** 2 / bzw
+    st[_PX], st[_VX], st[_PY], st[_VY] = px, vx, py, vy
+    az = o[oi[4] + 2] * lz
+    st[_SZ], st[_VZ] = pz + lag_z * vz, vz + lag_z * az
+    qx, qy, qz = o[oi[6]], o[oi[6] + 1], o[oi[6] + 2]  # centre - position
+    cvx, cvy, cvz = o[oi[7]], o[oi[7] + 1], o[oi[7] + 2]
+    radius = o[oi[8]]
+    st[_EX], st[_EVX], st[_EY], st[_EVY] = -qx, vx - cvx, -qy, vy - cvy
+    st[_ZS], st[_ZV] = -qz + lag_z * (vz - cvz), vz + lag_z * az - cvz
+    st[_RKEEP] = radius - mv[_M_SMARG]
+    st[_SPHERE] = 1.0 if radius > 0.0 else 0.0
+    # The model's assumptions hold at the present state (else the step is uncertified).
+    c = oi[5]
+    inside = (o[c] >= mv[_M_CG] and o[c + 1] >= mv[_M_CC] and o[c + 2] >= mv[_M_CW]
+              and o[c + 3] >= mv[_M_CW] and abs(roll) <= mv[_M_TILT] and abs(pitch) <= mv[_M_TILT]
+              and abs(yaw_ref) <= mv[_M_YAWR] + 1e-9 and abs(o[oi[3] + 2]) <= 2.0 * mv[_M_YAWR] + 0.1)
+    if radius > 0.0:
+        inside = inside and qx * qx + qy * qy + qz * qz <= radius * radius
+    for j in range(4):  # the env clips the same way
+        a0[j] = min(1.0, max(-1.0, action[j]))
+    # Yaw: cut commands that would take the yaw-rate reference past yaw_rate_max, or turn
+    # further away from yaw 0 once |yaw| > hold_yaw.
+    yaw_rate = yaw_ref
+    r_max = mv[_M_YAWR]
+    lo_yaw, hi_yaw = (-r_max - yaw_rate) / (dt * lyaw), (r_max - yaw_rate) / (dt * lyaw)
+    if yaw > mv[_M_HOLDYAW]:
+        hi_yaw = min(hi_yaw, -yaw_rate / (dt * lyaw))
+    elif yaw < -mv[_M_HOLDYAW]:
+        lo_yaw = max(lo_yaw, -yaw_rate / (dt * lyaw))
+    yaw_cmd = min(max(a0[3], min(max(lo_yaw, -1.0), 1.0)), min(max(hi_yaw, -1.0), 1.0))
+    ux, uy, uz = a0[0] * lx, a0[1] * ly, a0[2] * lz
+    certified = True
+    m_sphere = np.inf
+    moved = False
+    # Each stage first looks for the action closest to the agent's that is certified with
+    # a reserve of ``reserve_m`` (which absorbs one step of model error, so the next step's
+    # backup stays certified), then without it; the step is uncertified if even the
+    # stage's backup misses the limits.
+    res = mv[_M_RES]
+    # Case I first (the surface stages after it keep the walls whatever it does): the
+    # sphere, toward its backup (each horizontal axis braking its relative
+    # motion at an equal share of the horizontal push, the vertical cancelling its velocity).
+    if radius > 0.0:
+        r_res = (st[_RKEEP] ** 2 - max(st[_RKEEP] - res, 0.0) ** 2)  # the reserve in m^2
+        m_sphere = _margin_sphere(ux, uy, uz, st, mv, cs, buf)
+        if m_sphere < r_res:
+            ph = mv[_M_SPUSHH] / math.sqrt(2.0)
+            ax_now, ay_now = g * math.tan(tx), g * math.tan(ty)
+            # back to the centre: a PD on the relative position and on the relative
+            # velocity the tilt is about to give (4 1/s^2, 4 1/s: critically damped)
+            sbx = min(ph, max(-ph, -4.0 * st[_EX] - 4.0 * (vx + 0.15 * ax_now - cvx)))
+            sby = min(ph, max(-ph, -4.0 * st[_EY] - 4.0 * (vy + 0.15 * ay_now - cvy)))
+            sbz = min(mv[_M_SPUSHV], max(-mv[_M_SPUSHV], -4.0 * st[_ZS] - 4.0 * st[_ZV]))
+            mb = _margin_sphere(sbx, sby, sbz, st, mv, cs, buf)
+            for need in (r_res, 0.0):
+                lam = 1.0
+                if mb >= need:
+                    lo = 0.0
+                    for _ in range(BISECTIONS):
+                        mid = 0.5 * (lo + lam)
+                        if _margin_sphere((1 - mid) * ux + mid * sbx, (1 - mid) * uy + mid * sby,
+                                          (1 - mid) * uz + mid * sbz, st, mv, cs, buf) >= need:
+                            lam = mid
+                        else:
+                            lo = mid
+                    break
+            ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
+            moved = True
+    # Vertical: full push, the sign with the larger margin.
+    m_z = _margin_z(uz, st, mv)
+    if m_z < res:
+        nz = lz if _margin_z(lz, st, mv) >= _margin_z(-lz, st, mv) else -lz
+        for need in (res, 0.0):
+            lam = 1.0
+            if _margin_z(nz, st, mv) >= need:
+                lo = 0.0
+                for _ in range(BISECTIONS):
+                    mid = 0.5 * (lo + lam)
+                    if _margin_z((1 - mid) * uz + mid * nz, st, mv) >= need:
+                        lam = mid
+                    else:
+                        lo = mid
+                break
+        uz = (1 - lam) * uz + lam * nz
+        moved = True
+    # Horizontal: the walls, with the whole horizontal push (x released); the sign with
+    # the larger margin.
+    m_xy = _margin_xy(ux, uy, uz, st, mv, cs, buf)
+    if m_xy < res:
+        pw = mv[_M_BW] + mv[_M_DW]
+        nx, ny = 0.0, pw
+        best = _margin_xy(0.0, pw, uz, st, mv, cs, buf)
+        m = _margin_xy(0.0, -pw, uz, st, mv, cs, buf)
+        if m > best:
+            ny, best = -pw, m
+        for need in (res, 0.0):
+            lam = 1.0
+            if best >= need:
+                lo = 0.0
+                for _ in range(BISECTIONS):
+                    mid = 0.5 * (lo + lam)
+                    if _margin_xy((1 - mid) * ux + mid * nx, (1 - mid) * uy + mid * ny, uz, st, mv,
+                                  cs, buf) >= need:
+                        lam = mid
+                    else:
+                        lo = mid
+                break
+        ux, uy = (1 - lam) * ux + lam * nx, (1 - lam) * uy + lam * ny
+        moved = True
+    # The final action against every condition (a later stage may move an earlier one's).
+    if moved:  # the final action against every condition (a later stage may move an earlier one's)
+        certified = (certified and inside and _margin_z(uz, st, mv) >= 0.0
+                     and (radius <= 0.0 or _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0)
+                     and _margin_xy(ux, uy, uz, st, mv, cs, buf) >= 0.0)
+    else:  # the agent's action passed every stage with its reserve
+        certified = inside
+    if moved:
+        out[0] = min(1.0, max(-1.0, ux / lx))
+        out[1] = min(1.0, max(-1.0, uy / ly))
+        out[2] = min(1.0, max(-1.0, uz / lz))
+    else:  # bit for bit: the shield is the identity wherever nothing binds
+        out[0], out[1], out[2] = a0[0], a0[1], a0[2]
+    out[3] = yaw_cmd
+    corr = 0.0
+    changed = False
+    for j in range(4):
+        dj = out[j] - a0[j]
+        corr += dj * dj
+        changed = changed or dj != 0.0
+    return changed, certified, math.sqrt(corr)
+
+
+@njit(cache=True)
+def filter_batch(obs, actions, yaw_ref_rate, oi, mv, out_action, out_intervened, out_certified, out_correction):
+    """Filter each row of ``actions`` (n, 4) at ``obs`` (n, obs_dim) into the outputs.
+
+    :param yaw_ref_rate: (n,) the inner loop's yaw-rate reference (rad/s): the integral of
+        the applied yaw commands, which the observation does not carry (the wrapper keeps it).
+    :param oi: obs_index(layout). :param mv: the model vector (model.build_model).
+    Outputs: applied action (n, 4) in [-1, 1]; intervened (applied != clipped action);
+    certified (the applied action is certified at a state inside the model's
+    assumptions); correction |applied - clipped action| (action units).
+    """
+    st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
+    for i in range(obs.shape[0]):
+        out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
+            obs[i], actions[i], yaw_ref_rate[i], oi, mv, out_action[i], st, buf, cs, a0)
+
+
+@njit(cache=True, parallel=True)
+def filter_batch_parallel(obs, actions, yaw_ref_rate, oi, mv, out_action, out_intervened, out_certified,
+                          out_correction):
+    """filter_batch over the cores (numba prange): the same per-row code."""
+    for i in prange(obs.shape[0]):
+        st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
+        out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
+            obs[i], actions[i], yaw_ref_rate[i], oi, mv, out_action[i], st, buf, cs, a0)

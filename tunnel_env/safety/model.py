@@ -1,0 +1,212 @@
+"""What the shield assumes about the vehicle, as numbers derived once from the env's config.
+
+The shield's certificate (``certificate.py``, docs/shield.md) reasons about a per-axis
+double integrator behind a first-order lag, with bounded commands, a bounded disturbance
+and an envelope that covers every attitude the inner loop allows. This module turns a
+``TunnelFlightConfig`` and a ``ShieldParams`` into those numbers: the limits on the
+vehicle centre, the push each backup can deliver, the disturbance along each axis, and
+the lags; they are packed into one float vector the compiled kernel reads by name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from tunnel_env.aero import ceiling_effect_ratio, ground_effect_ratio
+from tunnel_env.barriers import BarrierParams
+from tunnel_env.config import SURFACES, TunnelFlightConfig
+from tunnel_env.geometry import envelope_clearance_m
+
+
+@dataclass(frozen=True)
+class ShieldParams:
+    """The shield's tunable assumptions (defaults: measured, see docs/shield.md).
+
+    :param lag_z_s: the same for the vertical (s, [0, 1]; motor lag, 0.018 s measured).
+    :param model_err_xy_mps: the rollout's error of the horizontal velocity against the
+        inner loop, added toward every surface (m/s, [0, 2]; measured at most 0.03 m/s
+        over 0.1-0.8 s of full commands, docs/shield.md).
+    :param model_err_z_mps: the same, vertical (m/s, [0, 2]).
+    :param margin_m: distance kept on top of each surface's safe distance and inside
+        the Case I sphere (m, [0, 0.2]).
+    :param reserve_m: the agent's action (and the closest replacement) must keep this much
+        more than the limits (m, [0, 0.2]); it absorbs one step of model error, so the
+        braking the certificate relied on is still certified at the next step.
+    :param tilt_margin_rad: the envelope covers roll and pitch up to the tilt limit plus
+        this (rad, [0, 0.3]); a state tilted beyond it is reported uncertified.
+    :param yaw_rate_max_radps: the yaw rate the shield allows (rad/s, (0, 2]): the lag
+        model was measured with the yaw held; yaw commands that would exceed it are cut.
+    :param hold_yaw_rad: beyond this |yaw| (rad, (0, pi]) the shield also cuts yaw
+        commands that turn further away from yaw 0.
+    """
+
+    lag_z_s: float = 0.03
+    model_err_xy_mps: float = 0.1
+    model_err_z_mps: float = 0.05
+    margin_m: float = 0.02
+    reserve_m: float = 0.03
+    tilt_margin_rad: float = 0.05
+    yaw_rate_max_radps: float = 0.2
+    hold_yaw_rad: float = math.pi
+
+    _RANGES = {
+        "lag_z_s": (0.0, 1.0, True),
+        "model_err_xy_mps": (0.0, 2.0, True), "model_err_z_mps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
+        "tilt_margin_rad": (0.0, 0.3, True), "yaw_rate_max_radps": (0.0, 2.0, False),
+        "hold_yaw_rad": (0.0, math.pi, False),
+    }
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            lo, hi, closed = self._RANGES[f.name]
+            ok = (isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+                  and math.isfinite(v) and (lo <= v if closed else lo < v) and v <= hi)
+            if not ok:
+                bracket = "[" if closed else "("
+                raise ValueError(f"ShieldParams.{f.name} must be a number in {bracket}{lo}, {hi}], got {v!r}")
+
+    def with_(self, **kw) -> ShieldParams:
+        return replace(self, **kw)
+
+
+# Horizontal rollout step (s) and longest braking time it follows (s), assumptions: the
+# attitude loop's fastest mode is the 25 1/s rate loop; 2.5 s stops 2 m/s at 0.8 m/s^2.
+ROLLOUT_STEP_S = 0.01
+BRAKE_STEP_S = 0.02  # after the candidate period (validated against 0.01 s: docs/shield.md)
+ROLLOUT_HORIZON_S = 2.5
+# Names of the entries of the model vector, in order; the kernel indexes by M_<NAME>.
+MODEL_FIELDS = (
+    "dt_s", "gravity_mps2", "act_x", "act_y", "act_z", "act_yaw",  # control period, action scale
+    "tan_pitch", "sin_roll", "cos_roll", "tilt_limit_rad",  # the inner loop's tilt limits
+    # the attitude loop the horizontal rollout reproduces (config att_* fields, mixer headroom)
+    "att_gain", "att_accel", "att_rate_limit", "att_rate_gain", "att_torque_accel", "motor_lag_s",
+    "mix_arm_m", "rotor_max_n", "mass_kg", "inertia_xy",
+    "lag_z_s", "model_err_xy_mps", "model_err_z_mps",
+    # limits on the centre position (m): walls (y) and ground/ceiling (z)
+    "x_lo", "x_hi", "y_lo", "y_hi", "z_lo", "z_hi",
+    # disturbance toward each side (m/s^2) and the net braking away from it
+    "d_end", "brake_end", "d_wall", "brake_wall", "d_ground", "brake_ground", "d_ceiling", "brake_ceiling",
+    "suction_ceiling",  # extra thrust fraction at the ceiling's limit: push up eps (g + u_z)
+    # Case I sphere: horizontal and vertical backup push, disturbance along each, radius kept
+    "sphere_push_h", "sphere_push_v", "sphere_d_h", "sphere_d_v", "sphere_margin",
+    # real-state checks
+    "min_clear_ground", "min_clear_ceiling", "min_clear_wall", "tilt_max_rad",
+    "yaw_rate_max", "hold_yaw", "reserve_m",
+)
+M = {name: i for i, name in enumerate(MODEL_FIELDS)}
+
+
+def envelope_extents_m(config: TunnelFlightConfig, tilt_rad: float) -> tuple[float, float]:
+    """(vertical, lateral) largest distance from the centre to the envelope over roll and
+    pitch in [-tilt, tilt] and every yaw (m), on a grid plus the corners."""
+    w, h = config.tunnel_width_m, config.tunnel_height_m
+    p = (0.0, w / 2, h / 2)
+    ev = el = 0.0
+    angles = np.linspace(-tilt_rad, tilt_rad, 9)
+    for yaw in np.linspace(0.0, math.pi / 2, 13):  # the X layout repeats every 90 degrees
+        for roll in angles:
+            for pitch in angles:
+                cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+                cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+                cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+                q = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+                g, c, wl, wr = envelope_clearance_m(p, q, config)
+                ev = max(ev, h / 2 - g, h / 2 - c)
+                el = max(el, w / 2 - wl, w / 2 - wr)
+    return ev, el
+
+
+def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
+    """The model vector (MODEL_FIELDS order) for ``config`` under ``params``.
+
+    Safe distances, pushes and disturbance bounds are the barriers' robust preset
+    (``BarrierParams.default()``): ceiling suction, sidewall pull of four rotors, the
+    corner gain and the wind bound (docs/shield.md lists each).
+    """
+    bp = BarrierParams.default()
+    ds = bp.surface_safe_distance(config)
+    brake = bp.surface_accel_max(config)
+    idx = {s: SURFACES.index(s) for s in SURFACES}
+    push_h = brake[idx["wall_left"]] + bp.disturbance_along(config, "lateral")
+    tilt = config.tilt_limit_rad + params.tilt_margin_rad
+    ev, el = envelope_extents_m(config, tilt)
+    mg = params.margin_m
+    m = np.zeros(len(MODEL_FIELDS))
+    L = config.accel_limits
+    vals = {
+        "dt_s": config.control_dt_s, "gravity_mps2": config.gravity_mps2,
+        "act_x": L[0], "act_y": L[1], "act_z": L[2], "act_yaw": L[3],
+        "tan_pitch": math.tan(config.tilt_limit_rad), "sin_roll": math.sin(config.tilt_limit_rad),
+        "cos_roll": math.cos(config.tilt_limit_rad), "tilt_limit_rad": config.tilt_limit_rad,
+        "att_gain": config.att_angle_gain_1ps, "att_accel": config.att_angle_accel_radps2,
+        "att_rate_limit": config.att_rate_limit_radps, "att_rate_gain": config.att_rate_gain_1ps,
+        "att_torque_accel": config.att_torque_limit_nm / config.inertia_kgm2[0],
+        "motor_lag_s": config.motor_time_constant_s, "mix_arm_m": config.arm_length_m / math.sqrt(2.0),
+        "rotor_max_n": config.rotor_thrust_max_n, "mass_kg": config.mass_kg,
+        "inertia_xy": config.inertia_kgm2[0],
+        "lag_z_s": params.lag_z_s,
+        "model_err_xy_mps": params.model_err_xy_mps, "model_err_z_mps": params.model_err_z_mps,
+        "x_lo": el + mg, "x_hi": config.tunnel_length_m - el - mg,
+        "y_lo": ds[idx["wall_left"]] + el + mg,
+        "y_hi": config.tunnel_width_m - ds[idx["wall_right"]] - el - mg,
+        "z_lo": ds[idx["ground"]] + ev + mg,
+        "z_hi": config.tunnel_height_m - ds[idx["ceiling"]] - ev - mg,
+        # The walls' backup gets the horizontal push delivered at any vertical command; along
+        # the tunnel (open ends, not a surface) only the wind acts.
+        "d_end": config.wind_max_mps2 * config.wind, "brake_end": push_h - config.wind_max_mps2 * config.wind,
+        "d_wall": bp.disturbance_along(config, "lateral"),
+        "brake_wall": push_h - bp.disturbance_along(config, "lateral"),
+        "d_ground": bp.disturbance_along(config, "vertical"), "brake_ground": brake[idx["ground"]],
+        "d_ceiling": bp.disturbance_along(config, "vertical"), "brake_ceiling": brake[idx["ceiling"]],
+        "suction_ceiling": float(bp.ceiling_suction(config, ds[idx["ceiling"]])),
+        "min_clear_ground": ds[idx["ground"]], "min_clear_ceiling": ds[idx["ceiling"]],
+        "min_clear_wall": ds[idx["wall_left"]], "tilt_max_rad": tilt,
+        "yaw_rate_max": params.yaw_rate_max_radps, "hold_yaw": params.hold_yaw_rad,
+        "reserve_m": params.reserve_m,
+    }
+    # Case I: the horizontal push delivered at any vertical command (the walls' push), the
+    # vertical limit; the disturbance along each, the vertical one with what ground and
+    # ceiling effects add anywhere the sphere lets the vehicle be.
+    d_v = bp.disturbance_along(config, "vertical")
+    if config.task == "bounding":
+        zc, r = config.tunnel_height_m / 2, config.sphere_radius_m
+        low = max(zc - r - ev, 1e-3)
+        top = max(config.tunnel_height_m - zc - r - ev, 1e-3)
+        thrust = config.gravity_mps2 + config.accel_limit_z_mps2
+        extra = 0.0
+        if config.ground_effect:
+            extra += float(ground_effect_ratio(low, config.rotor_radius_m, config.thrust_ratio_cap)) - 1.0
+        if config.ceiling_effect:
+            extra += float(ceiling_effect_ratio(top, config.rotor_radius_m, config.ceiling_a1,
+                                                config.ceiling_a2_cm, config.thrust_ratio_cap)) - 1.0
+        d_v += extra * (config.corner_gain if config.corner_effect else 1.0) * thrust
+    d_h = bp.disturbance_along(config, "lateral")
+    vals.update(sphere_push_h=push_h, sphere_push_v=config.accel_limit_z_mps2, sphere_d_h=d_h,
+                sphere_d_v=d_v, sphere_margin=mg)
+    for k, v in vals.items():
+        m[M[k]] = v
+    if vals["brake_end"] <= 0 or vals["brake_wall"] <= 0:
+        raise ValueError(f"no horizontal braking left after the disturbance: along the tunnel "
+                         f"{vals['brake_end']:.3f}, across {vals['brake_wall']:.3f} m/s^2")
+    if vals["y_lo"] >= vals["y_hi"] or vals["z_lo"] >= vals["z_hi"]:
+        raise ValueError(
+            "the tunnel leaves no room for the shield's envelope: centre limits "
+            f"y [{vals['y_lo']:.3f}, {vals['y_hi']:.3f}], z [{vals['z_lo']:.3f}, {vals['z_hi']:.3f}] m "
+            "(lower ShieldParams.margin_m or tilt_margin_rad, or widen the tunnel)")
+    for push, d in (("sphere_push_h", "sphere_d_h"), ("sphere_push_v", "sphere_d_v")):
+        if vals[push] <= vals[d]:
+            raise ValueError(f"no braking authority left in the sphere: {push} {vals[push]:.3f} "
+                             f"<= {d} {vals[d]:.3f} m/s^2")
+    return m
+
+
+def describe(model: np.ndarray) -> str:
+    """Markdown table of a model vector (docs/shield.md prints the default one)."""
+    rows = ["| quantity | value |", "|---|---|"]
+    rows += [f"| `{n}` | {model[i]:.4g} |" for i, n in enumerate(MODEL_FIELDS)]
+    return "\n".join(rows)

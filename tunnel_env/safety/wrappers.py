@@ -1,0 +1,195 @@
+"""Gymnasium wrappers that put the certificate filter between any policy and the env.
+
+    import gymnasium as gym, tunnel_env
+    from tunnel_env.shield import CBFShield
+    env = CBFShield(gym.make("TunnelFlight-v0", task="proximity"))
+
+Each step the agent's action goes through ``certificate.filter_batch``; the env receives
+the filtered one. ``info`` gains ``shield_intervened`` (the applied action differs from
+the clipped agent's action), ``shield_certified`` (the applied action is certified: see
+docs/shield.md for what that guarantees), ``shield_correction`` (|applied - clipped
+action|, action units) and ``shield_action`` (the applied action, float32).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from tunnel_env.safety.certificate import filter_batch, filter_batch_parallel, obs_index
+
+# Batches at least this large use the parallel kernel (below it, waking threads costs more).
+PARALLEL_MIN_BATCH = 64
+from tunnel_env.safety.model import ShieldParams, build_model
+
+INFO_KEYS = ("shield_intervened", "shield_certified", "shield_correction", "shield_action")
+
+
+class ShieldFilter:
+    """The filter for one config and observation layout: ``filter(obs, actions)`` on batches.
+
+    :param config: the env's ``TunnelFlightConfig``. :param layout: its ``ObsLayout``.
+    :param params: ``ShieldParams`` (defaults when None).
+    """
+
+    def __init__(self, config, layout, params: ShieldParams | None = None) -> None:
+        if params is not None and not isinstance(params, ShieldParams):
+            raise TypeError(f"params must be a ShieldParams, got {type(params).__name__}")
+        self.params = params or ShieldParams()
+        self.config = config
+        self.model = build_model(config, self.params)
+        self.obs_index = obs_index(layout)
+
+    def filter(self, obs: np.ndarray, actions: np.ndarray, yaw_ref_rate: np.ndarray | None = None):
+        """Filter a batch.
+
+        :param obs: (n, obs_dim) observations. :param actions: (n, 4) finite actions.
+        :param yaw_ref_rate: (n,) the inner loop's yaw-rate reference (rad/s; zeros at reset):
+            :meth:`advance_yaw_ref` keeps it from the applied actions.
+        :return: (applied (n, 4) float32, intervened (n,) bool, certified (n,) bool,
+            correction (n,) float64).
+        :raises ValueError: NaN or inf in ``actions`` (the env refuses them too).
+        """
+        obs = np.ascontiguousarray(obs, dtype=np.float64)
+        acts = np.ascontiguousarray(actions, dtype=np.float64)
+        if not np.all(np.isfinite(acts)):
+            rows, cols = np.nonzero(~np.isfinite(acts))
+            raise ValueError(f"action entries {sorted(set(cols.tolist()))} of rows "
+                             f"{sorted(set(rows.tolist()))[:8]} are NaN or inf")
+        n = obs.shape[0]
+        applied = np.empty((n, 4))
+        hit = np.empty(n, dtype=np.bool_)
+        cert = np.empty(n, dtype=np.bool_)
+        corr = np.empty(n)
+        yr = np.zeros(n) if yaw_ref_rate is None else np.ascontiguousarray(yaw_ref_rate, dtype=np.float64)
+        kernel = filter_batch_parallel if n >= PARALLEL_MIN_BATCH else filter_batch
+        kernel(obs, acts, yr, self.obs_index, self.model, applied, hit, cert, corr)
+        return applied.astype(np.float32), hit, cert, corr
+
+    def advance_yaw_ref(self, yaw_ref_rate: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """The yaw-rate reference after one control period of the applied actions (the
+        inner loop integrates the yaw-acceleration command, clipped at yaw_rate_limit)."""
+        c = self.config
+        step = applied[:, 3].astype(np.float64) * c.yaw_accel_limit_radps2 * c.control_dt_s
+        return np.clip(yaw_ref_rate + step, -c.yaw_rate_limit_radps, c.yaw_rate_limit_radps)
+
+
+def _filter_for(env, params, who: str) -> ShieldFilter:
+    base = env.unwrapped
+    config, layout = getattr(base, "config", None), getattr(base, "obs_layout", None)
+    if config is None or layout is None:
+        raise TypeError(f"{who} needs a TunnelFlight env (with .config and .obs_layout), got {base!r}")
+    return ShieldFilter(config, layout, params)
+
+
+def _check_penalty(penalty) -> float:
+    if isinstance(penalty, bool) or not isinstance(penalty, (int, float, np.floating, np.integer)) \
+            or not np.isfinite(penalty) or penalty < 0:
+        raise ValueError(f"penalty must be a finite number >= 0, got {penalty!r}")
+    return float(penalty)
+
+
+class CBFShield(gym.Wrapper):
+    """The shield around a single TunnelFlight env.
+
+    :param env: a TunnelFlight env (``gym.make("TunnelFlight-v0", ...)``, any wrappers).
+    :param params: ``ShieldParams`` (the defaults of docs/shield.md when None).
+    :param penalty: reward penalty per unit of correction (action units), >= 0.
+    """
+
+    def __init__(self, env: gym.Env, params: ShieldParams | None = None, penalty: float = 0.0):
+        super().__init__(env)
+        self.core = _filter_for(env, params, "CBFShield")
+        self.penalty = _check_penalty(penalty)
+        self._obs: np.ndarray | None = None
+        self._yaw_ref = np.zeros(1)
+
+    @property
+    def params(self) -> ShieldParams:
+        return self.core.params
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = np.asarray(obs)
+        self._yaw_ref[:] = 0.0
+        return obs, info
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        act = np.asarray(action)
+        if act.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {act.shape}")
+        applied, hit, cert, corr = self.core.filter(self._obs[None], act[None], self._yaw_ref)
+        self._yaw_ref = self.core.advance_yaw_ref(self._yaw_ref, applied)
+        out = applied[0] if hit[0] else action  # the agent's own object when nothing binds
+        obs, reward, terminated, truncated, info = self.env.step(out)
+        self._obs = np.asarray(obs)
+        info["shield_intervened"] = np.bool_(hit[0])
+        info["shield_certified"] = np.bool_(cert[0])
+        info["shield_correction"] = np.float64(corr[0])
+        info["shield_action"] = applied[0]
+        if self.penalty:
+            reward = float(reward) - self.penalty * float(corr[0])
+        return obs, reward, terminated, truncated, info
+
+
+class CBFShieldVector(gym.vector.VectorWrapper):
+    """The shield for the native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``).
+
+    One compiled call filters the whole batch. ``info`` carries the shield keys as arrays
+    of length ``num_envs`` with Gymnasium's ``_key`` masks. Sub-envs that autoreset this
+    step (``AutoresetMode.NEXT_STEP``) ignore their action; the shield passes it through
+    and reports no intervention (and a certified step) there.
+
+    :param env: a TunnelFlight vector env. :param params, penalty: as CBFShield.
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv, params: ShieldParams | None = None,
+                 penalty: float = 0.0):
+        super().__init__(env)
+        self.core = _filter_for(env, params, "CBFShieldVector")
+        self.penalty = _check_penalty(penalty)
+        self._obs: np.ndarray | None = None
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
+        self._next_step_reset = mode == gym.vector.AutoresetMode.NEXT_STEP
+        self._mask = np.ones(self.num_envs, dtype=bool)
+        self._yaw_ref = np.zeros(self.num_envs)
+
+    @property
+    def params(self) -> ShieldParams:
+        return self.core.params
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = np.array(obs, copy=True)
+        self._autoreset[:] = False
+        self._yaw_ref[:] = 0.0
+        return obs, info
+
+    def step(self, actions):
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        acts = np.asarray(actions)
+        if acts.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {acts.shape}")
+        skip = self._autoreset
+        self._yaw_ref[skip] = 0.0  # these sub-envs reset during this step
+        applied, hit, cert, corr = self.core.filter(self._obs, acts, self._yaw_ref)
+        if skip.any():
+            applied[skip] = np.clip(acts[skip], -1.0, 1.0)
+            hit[skip], cert[skip], corr[skip] = False, True, 0.0
+        self._yaw_ref = self.core.advance_yaw_ref(self._yaw_ref, applied)
+        self._yaw_ref[skip] = 0.0
+        out = np.where(hit[:, None], applied, acts) if hit.any() else acts
+        obs, reward, terminated, truncated, info = self.env.step(out)
+        self._obs = np.array(obs, copy=True)
+        if self._next_step_reset:
+            self._autoreset = np.logical_or(terminated, truncated)
+        for key, value in zip(INFO_KEYS, (hit, cert, corr, applied)):
+            info[key] = value
+            info["_" + key] = self._mask
+        if self.penalty:
+            reward = np.asarray(reward, dtype=float) - self.penalty * corr
+        return obs, reward, terminated, truncated, info
