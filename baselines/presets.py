@@ -11,6 +11,14 @@ from dataclasses import dataclass, field, replace
 from tunnel_env.barriers import BarrierParams
 
 CONTROLLERS = ("naive_mpc", "mpc_hc", "mpc_cbf")
+
+
+def default_barrier() -> BarrierParams:
+    """The default preset's barrier: ``BarrierParams.default()`` with the Case I sphere rows on
+    the stopping-point barrier (``sphere_form = "stopping"``). The braking form h1 is blind to
+    tangential speed and let 2 of 100 Case I episodes leave the sphere with the wind at its
+    bound; see docs/controllers.md §4-5. (The paper preset keeps h1.)"""
+    return BarrierParams.default().with_(sphere_form="stopping")
 SOLVERS = ("qp", "slsqp")
 
 
@@ -83,7 +91,7 @@ class MPCParams:
     slsqp_maxiter: int = 200
     slsqp_ftol: float = 1e-6
     row_tol: float = 1e-4
-    barrier: BarrierParams = field(default_factory=BarrierParams.default)
+    barrier: BarrierParams = field(default_factory=default_barrier)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 200):
@@ -130,14 +138,14 @@ def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
     :param preset: "paper" (Table II: gamma 3, lambda 8, z 3, the weights, nominal
         barrier with a_max = axis limit, no input-rate term) or "default" (the same
         weights plus w_input_rate = 1; barrier with small lambda, a_max tightened by
-        the disturbance bound, robust rows).
+        the disturbance bound, robust rows, Case I on the stopping-point barrier).
     """
     if isinstance(preset, MPCParams):
         params = preset
     elif preset == "paper":
         params = MPCParams(w_input_rate=0.0, tilt_coupling=False, barrier=BarrierParams.paper())
     elif preset == "default":
-        params = MPCParams(barrier=BarrierParams.default())
+        params = MPCParams(barrier=default_barrier())
     else:
         raise ValueError(f"preset must be 'paper', 'default' or an MPCParams, got {preset!r}")
     if overrides:

@@ -35,7 +35,8 @@ import numpy as np
 
 from baselines.model import N_AXES, condensed_matrices
 from baselines.presets import MPCParams
-from tunnel_env.barriers import SURFACE_NORMALS, barrier_kind, sphere_barrier, surface_barrier
+from tunnel_env.barriers import (SURFACE_NORMALS, barrier_kind, sphere_barrier, stopping_point_barrier,
+                                 surface_barrier)
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 from tunnel_env.shield import attitude_accel
@@ -104,7 +105,10 @@ class MPCProblem:
         # every axis has the same lag (here 0.2 s horizontally, 0.02 s vertically), and on the
         # sphere it measured worse (Case I, 100 seeds: 1 left the sphere by 0.43 m and hit a
         # wall with the shift, docs/controllers.md §5)
-        self.lag = bp.lags() if cbf and self.kind == "surface" else np.zeros(3)
+        # MPC-CBF's sphere rows on the stopping-point barrier (default preset): h1s sees the
+        # tangential speed that h1 is blind to; its condition is linear (metres), see _phi
+        self.sphere_stop = cbf and self.kind == "sphere" and bp.sphere_form == "stopping"
+        self.lag = bp.lags() if cbf and (self.kind == "surface" or self.sphere_stop) else np.zeros(3)
         self.a0 = np.zeros(3)
         # per row: the lag and disturbance bound along the barrier's normal (sphere: any direction)
         if self.kind == "surface":
@@ -117,6 +121,10 @@ class MPCProblem:
             self.row_disturbance = np.full(1, self.disturbance)
         self.suction_row = np.zeros(0)  # ceiling first-row coefficient on u_z(0), set per step
         self.radius = config.sphere_radius_m - (bp.radius_margin_m if controller == "mpc_cbf" else 0.0)
+        if self.sphere_stop and not 0.0 < dt * bp.stop_gamma <= 1.0:
+            raise ValueError(
+                f"barrier.stop_gamma must be in (0, 1 / control_dt_s] = (0, {1.0 / dt:g}] 1/s for the "
+                f"discrete sphere rows (h1s may not be asked to fall below 0 in one step), got {bp.stop_gamma!r}")
         z, g = bp.z, bp.gamma
         self._h_star = math.inf if z == 1 else (dt * g * z) ** (-1.0 / (z - 1))
         self.margin = np.zeros((N + 1, max(self.m, 1)))
@@ -236,6 +244,14 @@ class MPCProblem:
         if self.kind == "sphere":
             q = P - self.center_rel[: P.shape[0]]  # steps 0..len(P)-1
             w = V - self.center_vel
+            if self.sphere_stop:
+                # the centre's own shifted state is c + lag v_c (it moves at constant
+                # velocity), so q, w become the relative shifted state q + lag w, w + lag a
+                q = q - self.lag * self.center_vel
+                bp = self.params.barrier
+                h, dq, dw = stopping_point_barrier(q, w, self.radius, bp.stop_brake_mps2, eps,
+                                                   bp.stop_speed_eps_mps)
+                return h[:, None], dq[:, None, :], dw[:, None, :]
             h, dq, dw = sphere_barrier(q, w, self.radius, self.accel_max, eps)
             return h[:, None], dq[:, None, :], dw[:, None, :]
         gap = self.clearance + P @ SURFACE_NORMALS.T - self.surface_ds
@@ -245,6 +261,9 @@ class MPCProblem:
     def _phi(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Monotone discrete decay bound phi(h) and its derivative (see module doc)."""
         bp = self.params.barrier
+        if self.sphere_stop:  # h1s is a distance: the linear decay h - t_s stop_gamma h
+            k = 1.0 - self.dt * bp.stop_gamma
+            return k * h, np.full_like(h, k)
         hc = np.clip(h, -self._h_star, self._h_star)
         phi = hc - self.dt * bp.gamma * (hc**bp.z - bp.lam)
         inside = np.abs(h) < self._h_star

@@ -4,15 +4,20 @@
     python bench/mpc_safety.py --case 1 --seeds 100                 # Case I, 100 x 1000 steps
     python bench/mpc_safety.py --case 2 --seeds 20 --steps 150      # Case II, 3 surfaces x grid x seeds
     python bench/mpc_safety.py --case 2 --levels 0.06,0.10,0.28     # chosen commanded clearances
+    python bench/mpc_safety.py --case 1 --env-kwargs '{"wind_std_mps2": 50}'   # wind at its bound
+    python bench/mpc_safety.py --case 1 --seeds 60 --env-kwargs '{"randomize": true}'
 
-Whole episodes with every effect on (the task's defaults), seed i for episode i, one
-process per worker. Prints one line per group and the worst episodes. The counts the
-docs quote come from these commands (docs/controllers.md §5).
+Whole episodes with every effect on (the task's defaults, or what --env-kwargs sets), seed
+i for episode i, one process per worker. Prints one line per group and the worst episodes;
+Case I adds the tracking error T_e against the raw reference and against the reference
+projected into the sphere (mean over episodes). The counts the docs quote come from these
+commands (docs/controllers.md §5).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 
 import gymnasium as gym
@@ -24,43 +29,70 @@ SURFACES = ("ground", "ceiling", "sidewall")
 
 
 def run_episode(job: tuple) -> dict:
-    """One episode; job = (task, surface, clearance_m, seed, steps, controller, preset)."""
+    """One episode; job = (task, surface, clearance_m, seed, steps, controller, preset, env_kwargs)."""
     import tunnel_env  # noqa: F401  (registers the env in the worker)
     from baselines import make_policy
+    from eval import metrics
 
-    task, surface, clearance, seed, steps, controller, preset = job
+    task, surface, clearance, seed, steps, controller, preset, env_kwargs = job
     kw = {} if task != "hover" else {"surface": surface, "hover_clearance_m": clearance}
-    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **kw)
+    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **{**env_kwargs, **kw})
     policy = make_policy(controller, env.unwrapped.config, preset=preset)
+    layout = env.unwrapped.obs_layout
+    pos_sl, center_sl = layout["pos_m"], layout["sphere_center_rel_m"]
     obs, info = env.reset(seed=seed)
     policy.reset()
     min_clear, excursion, n = np.inf, -np.inf, 0
+    pos, ref, center = [], [], []  # after each step, as eval/runner.py records them
     while n < steps:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
         n += 1
         min_clear = min(min_clear, float(info["min_clearance_m"]))
         excursion = max(excursion, float(info["sphere_excursion_m"]))
+        p = np.asarray(obs[pos_sl], dtype=float)
+        pos.append(p)
+        ref.append(np.asarray(info["ref_pos_m"], dtype=float))
+        center.append(p + np.asarray(obs[center_sl], dtype=float))
         if terminated or truncated:
             break
+    radius = env.unwrapped.config.sphere_radius_m
     env.close()
     from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
+
+    te = metrics.tracking_error_rms_m(pos, ref)
+    te_proj = metrics.tracking_error_projected_rms_m(pos, ref, center, radius) if task == "bounding" else np.nan
 
     return {"task": task, "surface": surface, "clearance": clearance, "seed": seed, "steps": n,
             "collision": bool(info["collision"]), "collision_surface": COLLISION_SURFACE_NAMES[int(info["collision_surface"])],
             "termination": TERMINATION_NAMES[int(info["termination"])], "min_clearance_m": min_clear,
-            "excursion_m": excursion}
+            "excursion_m": excursion, "te_m": te, "te_projected_m": te_proj}
 
 
 def jobs_for(args) -> list[tuple]:
     seeds = range(args.seed0, args.seed0 + args.seeds)
+    kw = args.env_kwargs
     if args.case == 1:
-        return [("bounding", None, None, s, args.steps or 1000, args.controller, args.preset) for s in seeds]
+        return [("bounding", None, None, s, args.steps or 1000, args.controller, args.preset, kw) for s in seeds]
     if args.case == 3:
-        return [("proximity", None, None, s, args.steps or 1000, args.controller, args.preset) for s in seeds]
+        return [("proximity", None, None, s, args.steps or 1000, args.controller, args.preset, kw) for s in seeds]
     levels = DEFAULT_LEVELS if args.levels is None else tuple(float(x) for x in args.levels.split(","))
-    return [("hover", surf, lvl, s, args.steps or 150, args.controller, args.preset)
+    return [("hover", surf, lvl, s, args.steps or 150, args.controller, args.preset, kw)
             for surf in args.surfaces.split(",") for lvl in levels for s in seeds]
+
+
+def env_kwargs(text: str) -> dict:
+    """--env-kwargs: a JSON object of TunnelFlight-v0 keyword arguments."""
+    try:
+        kw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"--env-kwargs must be a JSON object, got {text!r}: {exc}") from None
+    if not isinstance(kw, dict):
+        raise argparse.ArgumentTypeError(f"--env-kwargs must be a JSON object, got {text!r}")
+    for key in ("task", "max_episode_steps", "surface", "hover_clearance_m"):
+        if key in kw:
+            raise argparse.ArgumentTypeError(f"--env-kwargs may not set {key!r}: --case/--steps/--levels set it")
+    return kw
 
 
 def report(rows: list[dict], case: int) -> None:
@@ -76,12 +108,18 @@ def report(rows: list[dict], case: int) -> None:
         if case == 1:
             ex = np.array([r["excursion_m"] for r in rs])
             line += f", left the sphere {int((ex > 0).sum())}, largest excursion {max(ex.max(), 0):.4f} m"
+            te = np.array([r["te_m"] for r in rs])
+            tp = np.array([r["te_projected_m"] for r in rs])
+            line += f", T_e {te.mean():.3f} m (projected {tp.mean():.3f} m)"
         other = [r for r in rs if r["termination"] not in ("none", None) and not r["collision"]]
         if other:
             line += f", other terminations {len(other)}"
         print(line)
         for r in coll[:5]:
             print(f"    collision: seed {r['seed']} step {r['steps']} surface {r['collision_surface']}")
+        if case == 1:
+            for r in sorted((r for r in rs if r["excursion_m"] > 0), key=lambda r: -r["excursion_m"])[:5]:
+                print(f"    left the sphere: seed {r['seed']} by {r['excursion_m']:.4f} m")
     total = sum(r["collision"] for r in rows)
     print(f"TOTAL: {len(rows)} episodes, {total} collisions, smallest clearance "
           f"{min(r['min_clearance_m'] for r in rows):+.4f} m")
@@ -97,6 +135,8 @@ def main(argv=None) -> None:
     ap.add_argument("--surfaces", default=",".join(SURFACES), help="Case II surfaces, comma-separated")
     ap.add_argument("--controller", default="mpc_cbf", choices=("naive_mpc", "mpc_hc", "mpc_cbf"))
     ap.add_argument("--preset", default="default", choices=("default", "paper"))
+    ap.add_argument("--env-kwargs", type=env_kwargs, default={},
+                    help='TunnelFlight-v0 keyword arguments as JSON, e.g. \'{"wind_std_mps2": 50}\'')
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     jobs = jobs_for(args)
