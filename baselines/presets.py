@@ -15,10 +15,11 @@ CONTROLLERS = ("naive_mpc", "mpc_hc", "mpc_cbf")
 
 def default_barrier() -> BarrierParams:
     """The default preset's barrier: ``BarrierParams.default()`` with the Case I sphere rows on
-    the stopping-point barrier (``sphere_form = "stopping"``). The braking form h1 is blind to
+    the stopping-point barrier (``sphere_form = "stopping"``) and the paper's gamma = 3 /s in
+    its linear condition (``stop_gamma``; the shield keeps 2). The braking form h1 is blind to
     tangential speed and let 2 of 100 Case I episodes leave the sphere with the wind at its
     bound; see docs/controllers.md §4-5. (The paper preset keeps h1.)"""
-    return BarrierParams.default().with_(sphere_form="stopping")
+    return BarrierParams.default().with_(sphere_form="stopping", stop_gamma=3.0)
 SOLVERS = ("qp", "slsqp")
 
 

@@ -35,8 +35,8 @@ import numpy as np
 
 from baselines.model import N_AXES, condensed_matrices
 from baselines.presets import MPCParams
-from tunnel_env.barriers import (SURFACE_NORMALS, barrier_kind, sphere_barrier, stopping_point_barrier,
-                                 surface_barrier)
+from tunnel_env.barriers import (SURFACE_NORMALS, barrier_kind, delayed_stopping_point_barrier,
+                                 sphere_barrier, surface_barrier)
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 from tunnel_env.shield import attitude_accel
@@ -108,7 +108,7 @@ class MPCProblem:
         # MPC-CBF's sphere rows on the stopping-point barrier (default preset): h1s sees the
         # tangential speed that h1 is blind to; its condition is linear (metres), see _phi
         self.sphere_stop = cbf and self.kind == "sphere" and bp.sphere_form == "stopping"
-        self.lag = bp.lags() if cbf and (self.kind == "surface" or self.sphere_stop) else np.zeros(3)
+        self.lag = bp.lags() if cbf and self.kind == "surface" else np.zeros(3)
         self.a0 = np.zeros(3)
         # per row: the lag and disturbance bound along the barrier's normal (sphere: any direction)
         if self.kind == "surface":
@@ -245,12 +245,11 @@ class MPCProblem:
             q = P - self.center_rel[: P.shape[0]]  # steps 0..len(P)-1
             w = V - self.center_vel
             if self.sphere_stop:
-                # the centre's own shifted state is c + lag v_c (it moves at constant
-                # velocity), so q, w become the relative shifted state q + lag w, w + lag a
-                q = q - self.lag * self.center_vel
+                # the inner loop's lag as a coasting delay before braking (not as the
+                # surfaces' lag shift, which feeds the attitude back; see docs §4)
                 bp = self.params.barrier
-                h, dq, dw = stopping_point_barrier(q, w, self.radius, bp.stop_brake_mps2, eps,
-                                                   bp.stop_speed_eps_mps)
+                h, dq, dw = delayed_stopping_point_barrier(q, w, self.radius, bp.stop_brake_mps2,
+                                                           bp.lag_xy_s, eps, bp.stop_speed_eps_mps)
                 return h[:, None], dq[:, None, :], dw[:, None, :]
             h, dq, dw = sphere_barrier(q, w, self.radius, self.accel_max, eps)
             return h[:, None], dq[:, None, :], dw[:, None, :]

@@ -15,6 +15,7 @@ from tunnel_env.barriers import (
     barriers_from_obs,
     braking_term,
     cbf_rows,
+    delayed_stopping_point_barrier,
     lagged_sphere_rows,
     sphere_barrier,
     stopping_point_barrier,
@@ -243,6 +244,61 @@ def test_stopping_point_set_is_viable_under_braking():
         assert np.linalg.norm(path, axis=1).max() <= r + 1e-9
         checked += 1
     assert checked > 100
+
+
+# ---- the delayed stopping point (MPC-CBF's default Case I rows) -------------------------------
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-0.6, 0.6), min_size=3, max_size=3),
+    st.lists(st.floats(-2, 2), min_size=3, max_size=3),
+    st.floats(0.0, 0.3),
+)
+def test_delayed_stopping_point_gradients_match_finite_differences(q, w, delay):
+    q, w = np.array(q), np.array(w)
+    h, dq, dw = delayed_stopping_point_barrier(q, w, 0.4, 1.5, delay, EPS, 0.05)
+    fq = _fd(lambda x: float(delayed_stopping_point_barrier(x, w, 0.4, 1.5, delay, EPS, 0.05)[0]), q)
+    fw = _fd(lambda x: float(delayed_stopping_point_barrier(q, x, 0.4, 1.5, delay, EPS, 0.05)[0]), w)
+    assert np.allclose(dq, fq, atol=1e-5) and np.allclose(dw, fw, atol=1e-5)
+
+
+def test_delayed_stopping_point_is_the_stopping_point_at_zero_delay_and_shrinks_with_delay():
+    rng = np.random.default_rng(5)
+    q, w = rng.uniform(-0.3, 0.3, (50, 3)), rng.normal(size=(50, 3))
+    h0 = delayed_stopping_point_barrier(q, w, 0.4, 1.5, 0.0)
+    hs = stopping_point_barrier(q, w, 0.4, 1.5)
+    for a, b in zip(h0, hs):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    # a stopping point further along w: never larger where the vehicle moves outward
+    h2 = delayed_stopping_point_barrier(q, w, 0.4, 1.5, 0.2)[0]
+    outward = np.sum(q * w, axis=1) >= 0
+    assert np.all(h2[outward] <= h0[0][outward] + 1e-12)
+    with pytest.raises(ValueError, match="delay_s must be a finite number >= 0"):
+        delayed_stopping_point_barrier(q, w, 0.4, 1.5, -0.1)
+
+
+def test_delayed_stopping_set_is_viable_for_a_first_order_lag():
+    """h1d >= 0 (delay = the lag's time constant tau) and inside the sphere: a plant whose
+    acceleration follows the command through a' = (u - a) / tau, from a = 0, commanded to
+    brake at a_b against its velocity, stops inside the sphere (it decelerates at least as
+    fast as "coast for tau, then brake", whose path is the segment [q, p_d])."""
+    rng = np.random.default_rng(4)
+    r, a_b, tau, dt, checked = 0.4, 1.5, 0.2, 1e-3, 0
+    for _ in range(400):
+        q = rng.uniform(-0.4, 0.4, 3)
+        w = 0.5 * rng.normal(size=3)
+        h = delayed_stopping_point_barrier(q, w, r, a_b, tau, 1e-6, 1e-6)[0]
+        if h < 0 or np.linalg.norm(q) > r:
+            continue
+        u = -a_b * w / np.linalg.norm(w)
+        p, v, a, far = q.copy(), w.copy(), np.zeros(3), np.linalg.norm(q)
+        while v @ w > 0:  # until it stops (v stays parallel to w)
+            a = a + dt * (u - a) / tau
+            v = v + dt * a
+            p = p + dt * v
+            far = max(far, np.linalg.norm(p))
+        assert far <= r + 1e-3 * np.linalg.norm(w)  # Euler error of the 1 ms steps
+        checked += 1
+    assert checked > 50
 
 
 def test_lagged_rows_are_exact_at_the_linearisation_point_and_affine_in_the_state():

@@ -12,7 +12,7 @@ from baselines.model import condensed_matrices, simulate
 from baselines.model_sim import level_clearance, make_obs, step
 from baselines.presets import get_preset
 from baselines.problem import MPCProblem
-from tunnel_env.barriers import sphere_barrier, surface_barrier
+from tunnel_env.barriers import delayed_stopping_point_barrier, sphere_barrier, surface_barrier
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 
@@ -98,17 +98,27 @@ def test_safety_row_jacobian_matches_finite_differences(controller, cfg):
         assert np.allclose(J[:, k], fd, rtol=1e-4, atol=1e-5 * (1 + np.abs(J[:, k]).max()))
 
 
-def test_cbf_rows_evaluate_the_barriers_of_the_predicted_trajectory():
-    nominal = get_preset("default").barrier.with_(robust=False, lag_xy_s=0.0, lag_z_s=0.0)
+@pytest.mark.parametrize("form", ["stopping", "braking"])
+def test_cbf_rows_evaluate_the_barriers_of_the_predicted_trajectory(form):
+    """Default preset: h1d (stopping point after the lag's delay) with the linear decay
+    (1 - t_s stop_gamma) h; braking form (the paper preset's h1): the capped power decay."""
+    nominal = get_preset("default").barrier.with_(robust=False, sphere_form=form)
     pr = MPCProblem(CFG_I, get_preset("default").with_(barrier=nominal), "mpc_cbf")
+    assert pr.sphere_stop == (form == "stopping") and np.all(pr.lag == 0)  # no lag shift on the sphere
     x0 = _state([5.1, 1.1, 0.9], [0.3, 0.2, -0.1])
     obs = _bounding_obs(CFG_I, x0)
     U = np.random.default_rng(3).uniform(-2, 2, size=pr.nu)
     pr.set_state(obs, U)
     xs = simulate(x0, U.reshape(4, pr.N).T, DT)
     t = DT * np.arange(pr.N + 1)[:, None]
-    h, _, _ = sphere_barrier(xs[:, :3] - (CENTER + CVEL * t), xs[:, 3:6] - CVEL, CFG_I.sphere_radius_m,
-                             pr.accel_max, pr.params.barrier.eps_m)
+    q, w = xs[:, :3] - (CENTER + CVEL * t), xs[:, 3:6] - CVEL
+    bp = pr.params.barrier
+    if form == "stopping":
+        h, _, _ = delayed_stopping_point_barrier(q, w, CFG_I.sphere_radius_m, bp.stop_brake_mps2, bp.lag_xy_s,
+                                                 bp.eps_m, bp.stop_speed_eps_mps)
+        assert np.allclose(pr.rows(U)[0], h[1:] - (1 - DT * bp.stop_gamma) * h[:-1], atol=1e-10)
+        return
+    h, _, _ = sphere_barrier(q, w, CFG_I.sphere_radius_m, pr.accel_max, bp.eps_m)
     phi, _ = pr._phi(h[:-1])
     assert np.allclose(pr.rows(U)[0], h[1:] - phi, atol=1e-10)
     # the capped decay bound is monotone (the plain one is not for h > h*)
@@ -116,9 +126,21 @@ def test_cbf_rows_evaluate_the_barriers_of_the_predicted_trajectory():
     assert np.all(np.diff(pr._phi(hs)[0]) >= -1e-12)
 
 
+def test_default_preset_uses_the_stopping_point_sphere_rows_paper_keeps_h1():
+    assert get_preset("default").barrier.sphere_form == "stopping"
+    assert get_preset("default").barrier.stop_gamma == 3.0
+    assert get_preset("paper").barrier.sphere_form == "braking"
+    assert MPCProblem(CFG_I, get_preset("paper"), "mpc_cbf").sphere_stop is False
+    with pytest.raises(ValueError, match="stop_gamma must be in"):
+        MPCProblem(CFG_I, get_preset("default").with_(barrier=get_preset("default").barrier.with_(stop_gamma=20.0)),
+                   "mpc_cbf")
+
+
 def _qp_vs_slsqp(controller, cfg, x0, obs):
     qp = make_policy(controller, cfg, sqp_iters=100, record=False)
-    sl = make_policy(controller, cfg, solver="slsqp", record=False, slsqp_ftol=1e-9)
+    # ftol 1e-7: at 1e-9 SLSQP's line search stalls ("Positive directional derivative") on
+    # the stopping-point rows of case 1 at a cost 50 % above the optimum; at 1e-7 it meets it
+    sl = make_policy(controller, cfg, solver="slsqp", record=False, slsqp_ftol=1e-7)
     U0 = np.zeros(qp.problem.nu)
     Uq, dq = qp.solve(obs, U0)
     Us, ds = sl.solve(obs, U0)
@@ -129,7 +151,7 @@ def _qp_vs_slsqp(controller, cfg, x0, obs):
 @pytest.mark.parametrize("controller", ["naive_mpc", "mpc_hc", "mpc_cbf"])
 @pytest.mark.parametrize("case", [0, 1])
 def test_qp_and_slsqp_agree_on_the_same_problem(controller, case):
-    """Same cost, same rows: optimal inputs within 5e-4 m/s^2 (SLSQP ftol 1e-9) and cost within 1e-6 (relative).
+    """Same cost, same rows: optimal inputs within 5e-4 m/s^2 (SLSQP ftol 1e-7) and cost within 1e-6 (relative).
 
     The QP path is iterated to convergence (SQP) so that both solve the same nonlinear
     problem; the state (near the boundary, moving out, reference outside) makes the
@@ -281,7 +303,12 @@ def _run_model(pol, cfg, x, disturb, steps, ref_fn):
 def _true_h(pol, cfg, x, t):
     bp, pr = pol.params.barrier, pol.problem
     if cfg.task == "bounding":
-        h, _, _ = sphere_barrier(x[:3] - (CENTER + CVEL * t), x[3:6] - CVEL, pr.radius, pr.accel_max, bp.eps_m)
+        q, w = x[:3] - (CENTER + CVEL * t), x[3:6] - CVEL
+        if pr.sphere_stop:
+            h, _, _ = delayed_stopping_point_barrier(q, w, pr.radius, bp.stop_brake_mps2, bp.lag_xy_s, bp.eps_m,
+                                                     bp.stop_speed_eps_mps)
+        else:
+            h, _, _ = sphere_barrier(q, w, pr.radius, pr.accel_max, bp.eps_m)
         return float(h)
     gap = level_clearance(cfg, x[:3]) - cfg.min_clearance_m
     vn = np.array([x[5], -x[5], x[4], -x[4]])
@@ -355,7 +382,10 @@ def test_paper_lambda_cannot_be_met_in_the_sphere_default_can():
                                    ((0.0, 0.7, 0), (0, 0, 0))])
 def test_mpc_cbf_steers_back_from_outside_the_sphere(preset, q0, w0):
     """h < 0 is not infeasibility: from outside (moving further out, even) the plan
-    returns inside within 5 steps on the model and stays there, without a fallback."""
+    returns inside and stays there, without a fallback: within 5 steps on the model with
+    the paper's h1, within 8 with the default's stopping-point rows, whose linear condition
+    asks h to recover only stop_gamma t_s = 30 % of its deficit per step (from 0.3 m out
+    at rest it is back in after 7 steps; bang-bang at 3 m/s^2 needs 6.3)."""
     pol = make_policy("mpc_cbf", CFG_I, preset=preset)
     x = _state(CENTER + np.array(q0), CVEL + np.array(w0))
     assert pol.problem.h_now().size == 1
@@ -365,5 +395,5 @@ def test_mpc_cbf_steers_back_from_outside_the_sphere(preset, q0, w0):
         x = step(x, a.astype(float) * np.array(CFG_I.accel_limits), DT)
         exc.append(np.linalg.norm(x[:3] - (CENTER + CVEL * (k + 1) * DT)) - CFG_I.sphere_radius_m)
     exc = np.array(exc)
-    assert np.all(exc[5:] <= 0.0), exc
+    assert np.all(exc[5 if preset == "paper" else 8:] <= 0.0), exc
     assert all(d["fallback"] is None for d in pol.diagnostics)

@@ -124,6 +124,19 @@ def test_case_i_mpc_cbf_stays_inside_over_a_whole_episode():
     assert r["outside"] == 0 and not r["collided"]
 
 
+@pytest.mark.parametrize("seed,env_kw", [(18, {"wind_std_mps2": 50.0}), (86, {"wind_std_mps2": 50.0}),
+                                         (24, {"randomize": True})])
+def test_case_i_mpc_cbf_stays_inside_where_the_braking_barrier_left(seed, env_kw):
+    """The episodes where h1 (blind to tangential speed) left the sphere and then hit a wall:
+    wind at its bound (seeds 18, 86) and a randomised start (seed 24). The default preset's
+    stopping-point rows keep every step of the 1000 inside (docs/controllers.md §5)."""
+    r = _episode("bounding", "mpc_cbf", seed, 1000, **env_kw)
+    assert r["outside"] == 0 and not r["collided"] and not r["terminated"], r
+    # the paper preset's h1 is what left (kept as the paper has it)
+    assert make_policy("mpc_cbf", gym.make("TunnelFlight-v0").unwrapped.config,
+                       preset="paper").problem.sphere_stop is False
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("clearance", [0.02, 0.06, 0.10, 0.16])
 def test_case_ii_mpc_cbf_under_the_ceiling_never_touches_it(clearance):

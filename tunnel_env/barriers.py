@@ -390,6 +390,41 @@ def stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, eps: float 
     return H.reshape(shape), DQ.reshape(shape + (3,)), DW.reshape(shape + (3,))
 
 
+def delayed_stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, delay_s: float,
+                                   eps: float = 1e-3, speed_eps_mps: float = 0.05):
+    """Stopping point after a delay: h1d = r - |p_d|, p_d = q + w (T + |w|_v / (2 a_b)) (smoothed).
+
+    The vehicle coasts at w for the delay T, then brakes at a_b against w: both legs lie
+    on the ray from q along w, so the path is the segment [q, p_d] and the sphere being
+    convex, p_d inside means the whole path is. A first-order lag of time constant T,
+    starting from zero delivered acceleration, decelerates at least as fast as the delay
+    (its cumulative deceleration a_b (t - T (1 - e^(-t/T))) >= a_b max(t - T, 0)), so it
+    stops short of p_d. T = 0 is :func:`stopping_point_barrier`.
+
+    :param q: (..., 3) position relative to the centre, p - c (m).
+    :param w: (..., 3) velocity relative to the centre's, v - v_c (m/s).
+    :param radius_m: sphere radius r > 0 (m).
+    :param brake_mps2: deceleration a_b > 0 the vehicle delivers (m/s^2).
+    :param delay_s: T >= 0 (s), the coasting time before braking.
+    :param eps: smoothing length of |p_d| (m) > 0.
+    :param speed_eps_mps: v_eps > 0 (m/s), |w|_v = sqrt(|w|^2 + v_eps^2).
+    :return: (h (...), dh_dq (..., 3), dh_dw (..., 3)).
+    """
+    if not (math.isfinite(delay_s) and delay_s >= 0):
+        raise ValueError(f"delay_s must be a finite number >= 0 s, got {delay_s!r}")
+    q, w = np.broadcast_arrays(np.asarray(q, dtype=float), np.asarray(w, dtype=float))
+    k = 0.5 / float(brake_mps2)
+    sw = np.sqrt(np.sum(w * w, axis=-1) + speed_eps_mps**2)
+    lead = delay_s + k * sw  # s: p_d = q + lead w
+    pd = q + lead[..., None] * w
+    npd = np.sqrt(np.sum(pd * pd, axis=-1) + eps * eps)
+    n = pd / npd[..., None]
+    wn = np.sum(w * n, axis=-1) / sw
+    # d p_d / d w = lead I + k w w^T / |w|_v, symmetric
+    dh_dw = -(lead[..., None] * n + k * w * wn[..., None])
+    return radius_m - npd, -n, dh_dw
+
+
 def surface_barrier(gap_m, vn_mps, accel_max_mps2: float, eps: float = 1e-3):
     """Keep-away-from-a-surface barrier h2 = s(gap) + vn (smoothed).
 
