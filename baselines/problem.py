@@ -13,7 +13,11 @@ Safety rows c(U) >= 0, one per predicted step and barrier (m = 1 sphere, 4 surfa
 
 * ``mpc_hc``:  Case I  r - |q_i| >= 0;  Cases II/III  gap_ij = clearance_j + n_j.(p_i - p_0) - d_s >= 0,
   for i = 1..N.
-* ``mpc_cbf``: the discrete-time condition, for i = 0..N-1,
+* ``mpc_cbf``, Case I, default preset (``sphere_form = "stopping"``): the stopping point
+  after the inner loop's lag, h1d = r - |q + w (lag + |w|_v / (2 a_b))|, with the linear
+  condition ``h1d(x_{i+1}) - (1 - t_s stop_gamma) h1d(x_i) - margin_{i+1} >= 0``
+  (h1d is a distance, so its decay is linear).
+* ``mpc_cbf``, otherwise: the discrete-time condition, for i = 0..N-1,
   ``h(x_{i+1}) - phi(h(x_i)) - margin_{i+1} >= 0`` with ``phi(h) = h - t_s gamma (h^z - lambda)``
   evaluated at h clipped to [-h*, h*], ``h* = (t_s gamma z)^(-1/(z-1))``, where phi has
   its stationary points: the plain discrete condition lets h fall *further* the larger h
@@ -101,10 +105,12 @@ class MPCProblem:
         self.surface_ds = bp.surface_safe_distance(config) if cbf else np.full(4, config.min_clearance_m)
         self.disturbance = bp.disturbance(config) if bp.robust else 0.0
         # MPC-CBF evaluates the surface barriers at the lag-shifted state (p + lag v, v + lag a):
-        # see barriers(). Not the sphere's: the shift is exact for a double integrator only when
-        # every axis has the same lag (here 0.2 s horizontally, 0.02 s vertically), and on the
-        # sphere it measured worse (Case I, 100 seeds: 1 left the sphere by 0.43 m and hit a
-        # wall with the shift, docs/controllers.md §5)
+        # see barriers(). Not the sphere's: inside a sphere the shifted position being inside
+        # implies the true one only when every axis has the same lag (here 0.2 s horizontally,
+        # 0.02 s vertically), and the shift feeds the attitude (a_0) back into the rows, which
+        # on the sphere measured worse (h1: 1 of 100 left by 0.43 m and hit a wall; h1s: its
+        # commands oscillated at 2.5 Hz, CHANGELOG). The stopping-point rows carry the lag as a
+        # coasting delay before braking instead (delayed_stopping_point_barrier)
         # MPC-CBF's sphere rows on the stopping-point barrier (default preset): h1s sees the
         # tangential speed that h1 is blind to; its condition is linear (metres), see _phi
         self.sphere_stop = cbf and self.kind == "sphere" and bp.sphere_form == "stopping"

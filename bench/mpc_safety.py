@@ -6,6 +6,7 @@
     python bench/mpc_safety.py --case 2 --levels 0.06,0.10,0.28     # chosen commanded clearances
     python bench/mpc_safety.py --case 1 --env-kwargs '{"wind_std_mps2": 50}'   # wind at its bound
     python bench/mpc_safety.py --case 1 --seeds 60 --env-kwargs '{"randomize": true}'
+    python bench/mpc_safety.py --case 1 --barrier '{"stop_gamma": 2}'   # preset's barrier changed
 
 Whole episodes with every effect on (the task's defaults, or what --env-kwargs sets), seed
 i for episode i, one process per worker. Prints one line per group and the worst episodes;
@@ -107,7 +108,7 @@ def report(rows: list[dict], case: int) -> None:
                 f"smallest clearance {mc.min():+.4f} m (median {np.median(mc):.4f})")
         if case == 1:
             ex = np.array([r["excursion_m"] for r in rs])
-            line += f", left the sphere {int((ex > 0).sum())}, largest excursion {max(ex.max(), 0):.4f} m"
+            line += f", left the sphere {int((ex > 0).sum())}, largest excursion {ex.max():+.4f} m (< 0: closest to the sphere from inside)"
             te = np.array([r["te_m"] for r in rs])
             tp = np.array([r["te_projected_m"] for r in rs])
             line += f", T_e {te.mean():.3f} m (projected {tp.mean():.3f} m)"
@@ -125,6 +126,23 @@ def report(rows: list[dict], case: int) -> None:
           f"{min(r['min_clearance_m'] for r in rows):+.4f} m")
 
 
+def barrier_kwargs(text: str) -> dict:
+    """--barrier: a JSON object of BarrierParams fields that replace the preset's."""
+    from tunnel_env.barriers import BarrierParams
+
+    try:
+        kw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"--barrier must be a JSON object, got {text!r}: {exc}") from None
+    if not isinstance(kw, dict):
+        raise argparse.ArgumentTypeError(f"--barrier must be a JSON object, got {text!r}")
+    unknown = sorted(set(kw) - set(BarrierParams.__dataclass_fields__))
+    if unknown:
+        raise argparse.ArgumentTypeError(
+            f"--barrier: unknown BarrierParams field(s) {unknown}; allowed: {sorted(BarrierParams.__dataclass_fields__)}")
+    return kw
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=int, choices=(1, 2, 3), required=True)
@@ -137,8 +155,15 @@ def main(argv=None) -> None:
     ap.add_argument("--preset", default="default", choices=("default", "paper"))
     ap.add_argument("--env-kwargs", type=env_kwargs, default={},
                     help='TunnelFlight-v0 keyword arguments as JSON, e.g. \'{"wind_std_mps2": 50}\'')
+    ap.add_argument("--barrier", type=barrier_kwargs, default={},
+                    help='BarrierParams fields replacing the preset\'s, as JSON, e.g. \'{"sphere_form": "braking"}\'')
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
+    if args.barrier:  # an MPCParams travels to the workers in place of the preset's name
+        from baselines.presets import get_preset
+
+        params = get_preset(args.preset)
+        args.preset = params.with_(barrier=params.barrier.with_(**args.barrier))
     jobs = jobs_for(args)
     with mp.get_context("spawn").Pool(args.workers) as pool:
         rows = list(tqdm(pool.imap_unordered(run_episode, jobs), total=len(jobs), mininterval=5))

@@ -25,8 +25,9 @@ Smoothing (so that every value and gradient is finite and h keeps its sign):
 * ``|q|`` is replaced by ``sqrt(|q|^2 + eps^2)`` (>= |q|, so r - |q| is conservative)
   and the direction by ``q / sqrt(|q|^2 + eps^2)``: finite at the centre.
 
-A third form, for the shield (``BarrierParams.sphere_form = "stopping"``; MPC-CBF keeps
-the braking form), is the stopping-point barrier of the sphere::
+A third form (``BarrierParams.sphere_form = "stopping"``: the shield's, and MPC-CBF's in
+its default preset, there after the lag's delay; the paper preset keeps the braking
+form), is the stopping-point barrier of the sphere::
 
       h1s = r - |q + w |w|_v / (2 a_b)|
 
@@ -78,22 +79,25 @@ class BarrierParams:
     :param radius_margin_m: Case I, shrink the sphere radius by this much (>= 0).
     :param eps_m: smoothing length of the square root and of the centre direction
         (m, in (0, 0.1]; 1 mm, assumption).
-    :param sphere_form: Case I barrier, "braking" (h1 above; MPC-CBF) or "stopping"
-        (the stopping-point barrier h1s, the shield's).
+    :param sphere_form: Case I barrier, "braking" (h1 above; the paper preset of MPC-CBF)
+        or "stopping" (the stopping-point barrier: h1s in the shield, h1s after the lag's
+        delay, :func:`delayed_stopping_point_barrier`, in MPC-CBF's default preset).
     :param stop_brake_mps2: a_b of h1s, the deceleration the vehicle is trusted to
         deliver on top of the disturbance (m/s^2, > 0; assumption, 1.5: with the
         wind bound 0.8 the inner loop must produce 2.3 m/s^2 in any direction, which
         it can even while the vertical command lowers the thrust, see
         docs/controllers.md).
-    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption).
+    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption: 2 in the
+        shield; MPC-CBF's default preset uses 3, the paper's gamma, see docs/controllers.md §5).
     :param stop_speed_eps_mps: v_eps of h1s (m/s, > 0; assumption): keeps the
         control authority dh/dw nonzero at rest, at the price of v_eps |w| / (2 a_b)
         of extra stopping distance.
     :param lag_xy_s: first-order lag (s, >= 0) of the delivered horizontal acceleration
         behind the command, as MPC-CBF's rows model it (assumption: the inner loop's
         equivalent lag for a full reversal, measured 0.21 s; 0.14 s for a step).
-        The rows evaluate h at the lag-shifted state (p + lag v, v + lag a), which
-        obeys a double integrator in the command exactly (docs/controllers.md §4).
+        The surface rows evaluate h at the lag-shifted state (p + lag v, v + lag a), which
+        obeys a double integrator in the command exactly (docs/controllers.md §4); the
+        sphere's stopping-point rows take it as the delay before braking.
     :param lag_z_s: the same for the vertical (s, >= 0; the motor lag, measured 0.018 s).
     :param min_brake_mps2: robust presets: the ceiling's safe distance is raised until
         the push-down left after ceiling suction, the disturbance bound and gamma lambda
