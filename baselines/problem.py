@@ -39,8 +39,13 @@ import numpy as np
 
 from baselines.model import N_AXES, condensed_matrices
 from baselines.presets import MPCParams
-from tunnel_env.barriers import (SURFACE_NORMALS, barrier_kind, delayed_stopping_point_barrier,
-                                 sphere_barrier, surface_barrier)
+from tunnel_env.barriers import (
+    SURFACE_NORMALS,
+    barrier_kind,
+    delayed_stopping_point_barrier,
+    sphere_barrier,
+    surface_barrier,
+)
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 from tunnel_env.shield import attitude_accel

@@ -266,7 +266,7 @@ def test_delayed_stopping_point_is_the_stopping_point_at_zero_delay_and_shrinks_
     q, w = rng.uniform(-0.3, 0.3, (50, 3)), rng.normal(size=(50, 3))
     h0 = delayed_stopping_point_barrier(q, w, 0.4, 1.5, 0.0)
     hs = stopping_point_barrier(q, w, 0.4, 1.5)
-    for a, b in zip(h0, hs):
+    for a, b in zip(h0, hs, strict=True):
         np.testing.assert_allclose(a, b, atol=1e-12)
     # a stopping point further along w: never larger where the vehicle moves outward
     h2 = delayed_stopping_point_barrier(q, w, 0.4, 1.5, 0.2)[0]
