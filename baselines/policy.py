@@ -6,12 +6,13 @@ import time
 
 import numpy as np
 
-from baselines.fallback import braking_action, shifted_plan_is_safe
-from baselines.presets import CONTROLLERS, SOLVERS, MPCParams
-from baselines.problem import MPCProblem
-from baselines.qp import QPSolver
-from baselines.slsqp import SLSQPSolver
 from tunnel_env.config import TunnelFlightConfig
+from tunnelflight.baselines.fallback import braking_action, shifted_plan_is_safe
+from tunnelflight.baselines.names import CONTROLLERS, SOLVERS
+from tunnelflight.baselines.presets import MPCParams
+from tunnelflight.baselines.problem import MPCProblem
+from tunnelflight.baselines.qp import QPSolver
+from tunnelflight.baselines.slsqp import SLSQPSolver
 
 
 class MPCPolicy:
@@ -30,7 +31,7 @@ class MPCPolicy:
 
     :param config: the environment's config (``env.unwrapped.config``).
     :param controller: "naive_mpc", "mpc_hc" or "mpc_cbf".
-    :param params: MPC parameters (see baselines.presets).
+    :param params: MPC parameters (see tunnelflight.baselines.presets).
     :param solver: "qp" (PIQP fast path) or "slsqp" (SciPy, the paper's path).
     :param record: keep per-solve diagnostics (True) or only the last one.
     """

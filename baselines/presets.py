@@ -9,8 +9,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from tunnel_env.barriers import BarrierParams
-
-CONTROLLERS = ("naive_mpc", "mpc_hc", "mpc_cbf")
+from tunnelflight.baselines.names import CONTROLLERS, PRESETS, SOLVERS  # noqa: F401  (re-exported)
 
 
 def default_barrier() -> BarrierParams:
@@ -20,7 +19,6 @@ def default_barrier() -> BarrierParams:
     tangential speed and let 2 of 100 Case I episodes leave the sphere with the wind at its
     bound; see docs/controllers.md §4-5. (The paper preset keeps h1.)"""
     return BarrierParams.default().with_(sphere_form="stopping", stop_gamma=3.0)
-SOLVERS = ("qp", "slsqp")
 
 
 @dataclass(frozen=True)
@@ -43,7 +41,7 @@ class MPCParams:
     :param slack_linear: linear penalty per unit slack of a safety row (exact penalty).
     :param slack_quadratic: quadratic penalty per unit^2 slack (keeps the QP strictly convex).
     :param qp_backend: QP path backend: "auto" (DAQP when installed, else PIQP),
-        "daqp", "piqp" (dense) or "piqp_sparse"; see baselines.qp.
+        "daqp", "piqp" (dense) or "piqp_sparse"; see tunnelflight.baselines.qp.
     :param daqp_rho_soft: DAQP backend: soft-row slack penalty |s|^2 / rho (> 0).
         The PIQP backends use slack_linear and slack_quadratic instead. 1e-8: row violations
         below ~1e-8 x multiplier when the rows can be met (1e-6, DAQP's default, left 1e-5).
@@ -148,7 +146,7 @@ def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
     elif preset == "default":
         params = MPCParams(barrier=default_barrier())
     else:
-        raise ValueError(f"preset must be 'paper', 'default' or an MPCParams, got {preset!r}")
+        raise ValueError(f"preset must be one of {PRESETS} or an MPCParams, got {preset!r}")
     if overrides:
         allowed = set(MPCParams.__dataclass_fields__)
         unknown = sorted(set(overrides) - allowed)

@@ -37,8 +37,6 @@ import math
 
 import numpy as np
 
-from baselines.model import N_AXES, condensed_matrices
-from baselines.presets import MPCParams
 from tunnel_env.barriers import (
     SURFACE_NORMALS,
     barrier_kind,
@@ -49,6 +47,8 @@ from tunnel_env.barriers import (
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 from tunnel_env.shield import attitude_accel
+from tunnelflight.baselines.model import N_AXES, condensed_matrices
+from tunnelflight.baselines.presets import MPCParams
 
 CEILING = SURFACES.index("ceiling")
 

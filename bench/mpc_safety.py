@@ -25,15 +25,17 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
+from tunnel_env.config import HOVER_SURFACES as SURFACES
+from tunnelflight.baselines.names import CONTROLLERS, PRESETS
+
 DEFAULT_LEVELS = tuple(round(0.06 + 0.02 * i, 2) for i in range(12))  # 0.06 .. 0.28 m
-SURFACES = ("ground", "ceiling", "sidewall")
 
 
 def run_episode(job: tuple) -> dict:
     """One episode; job = (task, surface, clearance_m, seed, steps, controller, preset, env_kwargs)."""
     import tunnel_env  # noqa: F401  (registers the env in the worker)
-    from baselines import make_policy
-    from eval import metrics
+    from tunnelflight.baselines import make_policy
+    from tunnelflight.eval import metrics
 
     task, surface, clearance, seed, steps, controller, preset, env_kwargs = job
     kw = {} if task != "hover" else {"surface": surface, "hover_clearance_m": clearance}
@@ -151,8 +153,8 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=None, help="steps per episode (default 1000; Case II 150)")
     ap.add_argument("--levels", default=None, help="Case II commanded clearances, comma-separated (m)")
     ap.add_argument("--surfaces", default=",".join(SURFACES), help="Case II surfaces, comma-separated")
-    ap.add_argument("--controller", default="mpc_cbf", choices=("naive_mpc", "mpc_hc", "mpc_cbf"))
-    ap.add_argument("--preset", default="default", choices=("default", "paper"))
+    ap.add_argument("--controller", default="mpc_cbf", choices=CONTROLLERS)
+    ap.add_argument("--preset", default="default", choices=PRESETS)
     ap.add_argument("--env-kwargs", type=env_kwargs, default={},
                     help='TunnelFlight-v0 keyword arguments as JSON, e.g. \'{"wind_std_mps2": 50}\'')
     ap.add_argument("--barrier", type=barrier_kwargs, default={},
@@ -160,7 +162,7 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
     if args.barrier:  # an MPCParams travels to the workers in place of the preset's name
-        from baselines.presets import get_preset
+        from tunnelflight.baselines.presets import get_preset
 
         params = get_preset(args.preset)
         args.preset = params.with_(barrier=params.barrier.with_(**args.barrier))

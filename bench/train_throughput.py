@@ -7,14 +7,14 @@ PPO on TunnelFlight-v0 against Pendulum-v1, and the shield's cost per step.
 
 Default part (``--rounds``): PPO models built once (VecNormalize, warmed up one rollout),
 then ``--rounds`` rounds in which each model learns ``--chunk`` more env steps, the
-models interleaved in every round so that the load of this shared machine hits all
+models interleaved in every round so that other processes slow all
 alike. Reported per model: median steps/s (wall and per CPU second of this process)
 and the median over rounds of paired ratios. Models:
 
 * ``old default``: ``TrainConfig(vec_env="dummy", n_envs=8, n_steps=256, batch_size=256)``,
   the pre-native training path (FreshInfoDummyVecEnv of single envs);
 * ``new default``: ``TrainConfig()`` (the native vector env through
-  ``train.vec_env.TunnelFlightSB3VecEnv``, the current n_envs / n_steps / batch_size);
+  ``tunnelflight.train.vec_env.TunnelFlightSB3VecEnv``, the current n_envs / n_steps / batch_size);
 * ``new default + shield``: the same with ``shield="train"`` (``CBFShieldVector``);
 * ``zero-cost``: the same PPO configuration on ``ZeroCostVecEnv`` (same observation and
   action shapes and n_envs, no simulation): PPO's own ceiling. Target: the shielded
@@ -24,11 +24,11 @@ and the median over rounds of paired ratios. Models:
   ``CBFShield``), which separates what the rollout shape buys from what the native env
   and the batched shield buy.
 
-``--pendulum`` (Part 1): PPO (the same hyperparameters, ``train.config.TrainConfig`` defaults: 8 envs,
+``--pendulum`` (Part 1): PPO (the same hyperparameters, ``tunnelflight.train.config.TrainConfig`` defaults: 8 envs,
 n_steps 256, batch 256, 10 epochs, MLP 64x64, VecNormalize) learns ``--steps`` env steps
 on each env, alternating Pendulum / TunnelFlight ``--repeats`` times in the same
 process; reported: median steps/s of each and the ratio (target >= 0.8). The vec env is
-the training one (``train.envs.make_vec_env``); ``--also-plain-dummy`` adds, in the same
+the training one (``tunnelflight.train.envs.make_vec_env``); ``--also-plain-dummy`` adds, in the same
 alternation, both envs on SB3's plain ``DummyVecEnv`` (which deep-copies every info each
 step), to measure what ``FreshInfoDummyVecEnv`` saves; ``--ab-rounds N`` measures the
 same with less noise from a shared machine: four models built once (each env on each vec
@@ -125,8 +125,8 @@ def paths_and_shield(task: str, chunk: int, rounds: int, new_batch_size: int | N
     """The default part (module docstring); ``new_batch_size`` overrides the new default's."""
     import torch
 
-    from train.config import TrainConfig
-    from train.envs import make_vec_env
+    from tunnelflight.train.config import TrainConfig
+    from tunnelflight.train.envs import make_vec_env
 
     torch.set_num_threads(1)
     old = TrainConfig(task=task, vec_env="dummy", n_envs=8, n_steps=256, batch_size=256, progress_bar=False)
@@ -179,8 +179,8 @@ def ppo_rate(env_id: str, steps: int, seed: int, env_kwargs: dict,
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from train.config import TrainConfig
-    from train.envs import make_env, make_vec_env
+    from tunnelflight.train.config import TrainConfig
+    from tunnelflight.train.envs import make_env, make_vec_env
 
     torch.set_num_threads(1)
     cfg = TrainConfig(env_id=env_id, env_kwargs=env_kwargs, seed=seed, progress_bar=False)
@@ -208,8 +208,8 @@ def ab_rounds(rounds: int, task: str, chunk: int = 2048) -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from train.config import TrainConfig
-    from train.envs import make_env, make_vec_env
+    from tunnelflight.train.config import TrainConfig
+    from tunnelflight.train.envs import make_env, make_vec_env
 
     torch.set_num_threads(1)
 

@@ -9,29 +9,31 @@
 Any policy: ``module:attr`` (a policy object with predict, a callable obs -> action or
 a zero-argument factory), ``run=PATH`` (a python -m train run, an rl-zoo3 run folder or
 a plain SB3 zip; --trust-pickle to read pickled statistics), or in Python
-``eval.evaluate(policy, cases=..., seeds=...)``. The protocols and metric definitions
-are in the installed modules' docs: python -m pydoc eval.protocols (and eval.metrics,
-eval.policies). The learned rows need the learn extra (pip install 'tunnelflight[learn]');
+``tunnelflight.eval.evaluate(policy, cases=..., seeds=...)``. The protocols and metric definitions
+are in the installed modules' docs: python -m pydoc tunnelflight.eval.protocols (and tunnelflight.eval.metrics,
+tunnelflight.eval.policies). The learned rows need the learn extra (pip install 'tunnelflight[learn]');
 without it they are skipped and the MPC rows run.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from eval import protocols, tables
-from eval.backends import BACKENDS, run_jobs
-from eval.policies import LEARN_EXTRA, import_target
-from eval.runner import learned_tasks
-from eval.specs import SHIPPED_LEARNED, ControllerSpec
-from train.run_dir import CheckpointError
+from tunnelflight.baselines.names import CONTROLLERS
+from tunnelflight.eval import protocols, tables
+from tunnelflight.eval.backends import BACKENDS, run_jobs
+from tunnelflight.eval.policies import LEARN_EXTRA, import_target
+from tunnelflight.eval.runner import learned_tasks
+from tunnelflight.eval.specs import SHIPPED_LEARNED, ControllerSpec
+from tunnelflight.train.run_dir import CheckpointError
 
-PAPER_SET = ("naive_mpc", "mpc_hc", "mpc_cbf")
+PAPER_SET = CONTROLLERS
 FULL_SET = PAPER_SET + ("mpc_cbf@paper",)
 QUICK_HOVER_GRID_M = (0.6, 0.4, 0.3, 0.2, 0.1, 0.05)
 
@@ -245,7 +247,7 @@ def validate(cfg: EvalConfig) -> list[ControllerSpec]:
         if spec.name == "import":
             import_target(spec.target)  # fail here, not in a worker
         if spec.name == "run":  # load it once here: a bad or untrusted file fails before any job
-            from eval.policies import load_files
+            from tunnelflight.eval.policies import load_files
 
             wanted = [protocols.CASE_TASK[c] for c in cfg.cases]
             run_tasks = learned_tasks(spec)
@@ -341,7 +343,7 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
         "the grid failed in the others); `search ended`: where the walk down the grid met "
         "contact (envelope clearance). Case III: whole-episode metrics and the same over the "
         "common horizon (per seed, the steps up to the first collision of any compared "
-        "controller). c_e and c_s are per-step means (python -m pydoc eval.metrics). Paper columns: "
+        "controller). c_e and c_s are per-step means (python -m pydoc tunnelflight.eval.metrics). Paper columns: "
         "Table III as printed, only on rows that measure what it printed.\n"
     )
     notes = "".join(f"\nskipped: {n}" for n in res["skipped"])
@@ -378,7 +380,7 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
     if flat:
         np.savez_compressed(out / "trajectories.npz", **flat)
     if cfg.figures:
-        from eval import figures
+        from tunnelflight.eval import figures
 
         figdir = out / "figures"
         figdir.mkdir(exist_ok=True)
@@ -399,16 +401,13 @@ def write_results(cfg: EvalConfig, res: dict, argv: list[str]) -> Path:
 def _warm_kernels() -> None:
     """Load (first use: compile and cache) the simulator and shield kernels once, before the
     workers start, so that they load the cache instead of each compiling; say so on stderr."""
-    import gymnasium as gym
-
-    import tunnel_env  # noqa: F401
-    from tunnel_env.shield import CBFShield
+    from tunnelflight.train.envs import build_env
 
     print("python -m eval: loading the compiled kernels (the first run compiles them, up to "
           "a minute)...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     for task in ("bounding", "proximity"):
-        env = CBFShield(gym.make("TunnelFlight-v0", task=task))
+        env = build_env(shield=True, task=task)
         env.reset(seed=0)
         env.step(env.action_space.sample())
         env.close()
@@ -426,15 +425,27 @@ def _write_text(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+def working_dir_on_path() -> None:
+    """Let ``--controllers module:attr`` name a module in the working directory.
+
+    ``python -m`` puts the working directory on ``sys.path``, the ``tunnelflight-eval``
+    console script does not; it goes last, so it shadows nothing installed.
+    """
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.append(cwd)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    working_dir_on_path()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         cfg = config_from_args(args)
         validate(cfg)
         if cfg.out is not None:  # before the evaluation, not after it has run
-            from train.preflight import check_writable
+            from tunnelflight.train.preflight import check_writable
 
             check_writable(cfg.out, "--out")
     except (ValueError, TypeError, FileNotFoundError, KeyError, CheckpointError) as err:

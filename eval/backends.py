@@ -1,8 +1,8 @@
 """Where jobs run: in this process, in local worker processes, or on a Ray cluster.
 
-Every backend calls ``eval.runner.run_job`` on the same picklable jobs and returns the
+Every backend calls ``tunnelflight.eval.runner.run_job`` on the same picklable jobs and returns the
 results in job order, so the same seeds give the same numbers everywhere (wall-clock
-timing fields aside, see ``eval.runner.TIMING_FIELDS``).
+timing fields aside, see ``tunnelflight.eval.runner.TIMING_FIELDS``).
 
 - ``serial``: one process, no pickling (debugging, tests).
 - ``local`` (default): ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn``
@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from eval.runner import run_job
+from tunnelflight.eval.runner import run_job
 
 BACKENDS = ("serial", "local", "ray")
 
@@ -104,8 +104,9 @@ def run_ray(jobs: Sequence, address: str | None = None, workers: int | None = No
             kwargs["num_cpus"] = int(workers)
         # The workers import this repository: ship it when joining a remote cluster.
         if address is not None:
-            root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-            kwargs["runtime_env"] = {"working_dir": root, "excludes": ["results", ".git"]}
+            from tunnelflight import ray_runtime_env
+
+            kwargs["runtime_env"] = ray_runtime_env(["results", ".git"])
         ray.init(**kwargs)
         started_here = True
     try:

@@ -8,13 +8,13 @@ the policy of a ``ControllerSpec`` inside a worker:
 
 - ``module:attr``: the attribute is imported; a policy object (it has ``predict``), a
   callable taking one observation, or a zero-argument factory returning either;
-- ``run=PATH``: a folder written by ``python -m train`` (``train.load_policy``), an
+- ``run=PATH``: a folder written by ``python -m train`` (``tunnelflight.train.load_policy``), an
   rl-zoo3 run folder (``<log>/ppo/TunnelFlight-v0_1``, its ``args.yml`` says the env,
   task and algorithm, its ``config.yml`` the CBF shield wrapper) or a plain SB3 model
   zip, with VecNormalize statistics beside it as ``vecnormalize.json`` (data) or
   ``vecnormalize.pkl`` (a pickle, read only with ``trust_pickle``).
 
-SB3 zips are read with every pickled entry replaced (``train.sb3_files``) unless
+SB3 zips are read with every pickled entry replaced (``tunnelflight.train.sb3_files``) unless
 ``trust_pickle`` is set; the rl-zoo3 YAML files are read with a safe YAML loader that
 knows only the ``OrderedDict`` tag rl-zoo3 writes.
 """
@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from eval.specs import ControllerSpec
+from tunnelflight.eval.specs import ControllerSpec
 
 ALL_TASKS = frozenset(("bounding", "hover", "proximity"))
 LEARN_EXTRA = "pip install 'tunnelflight[learn]'"
@@ -266,7 +266,7 @@ def _stats(folder: Path, where: str, trust_pickle: bool, observation_space, acti
     """VecNormalize from ``vecnormalize.json`` (data) or, trusted, ``vecnormalize.pkl``."""
     import json
 
-    from train.normstats import NormStatsError, vecnorm_from_dict
+    from tunnelflight.train.normstats import NormStatsError, vecnorm_from_dict
 
     data_file, pickle_file = folder / "vecnormalize.json", folder / "vecnormalize.pkl"
     if data_file.is_file():
@@ -296,7 +296,7 @@ def _stats(folder: Path, where: str, trust_pickle: bool, observation_space, acti
 def _sb3_model(zip_path: Path, algo: str | None, spaces, trust_pickle: bool):
     import stable_baselines3
 
-    from train.sb3_files import UnsafeModelError, load_model, read_data
+    from tunnelflight.train.sb3_files import UnsafeModelError, load_model, read_data
 
     blob = zip_path.read_bytes()
     try:
@@ -314,11 +314,9 @@ def _sb3_model(zip_path: Path, algo: str | None, spaces, trust_pickle: bool):
 
 def _spaces(task: str, env_kwargs: dict):
     """Observation and action space of the TunnelFlight task the model will fly."""
-    import gymnasium as gym
+    from tunnelflight.train.envs import build_env
 
-    import tunnel_env  # noqa: F401
-
-    env = gym.make("TunnelFlight-v0", task=task, **env_kwargs)
+    env = build_env(task=task, **env_kwargs)
     try:
         return env.observation_space, env.action_space
     finally:
@@ -331,7 +329,7 @@ def load_files(spec: ControllerSpec, task: str) -> LoadedPolicy:
     path = Path(spec.run_dir)
     kind = run_kind(path)
     if kind == "train":
-        from train import load_policy
+        from tunnelflight.train import load_policy
 
         policy = load_policy(path)
         return LoadedPolicy(policy, policy.config.task, bool(policy.shield_at_eval),
@@ -370,7 +368,7 @@ def tasks(spec: ControllerSpec) -> frozenset[str]:
             info = zoo_run(path)
             return frozenset((_task_of(info["env_id"], info["env_kwargs"], f"run={path}")[0],))
         return ALL_TASKS
-    from train.shipped import policy_configs
+    from tunnelflight.train.shipped import policy_configs
 
     mode = "none" if spec.name == "ppo" else "train"
     return frozenset(c.get("task", "bounding") for _, c in policy_configs()

@@ -35,12 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eval import metrics
-from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
+from tunnel_env.config import HOVER_SURFACES
+from tunnelflight.eval import metrics
+from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 CASES = ("case1", "case2", "case3")
 CASE_TASK = {"case1": "bounding", "case2": "hover", "case3": "proximity"}
-HOVER_SURFACES = ("ground", "ceiling", "sidewall")
 
 # Case II assumptions (not in the paper; see docs/evaluation.md):
 # grid from 0.60 m (2.5 x the paper's 2R unsafe distance, above every value in Table III)
@@ -294,7 +294,7 @@ def common_horizon_summary(trace: dict, horizon: int, unsafe_clearance_m: float)
     """Case III metrics over the first ``horizon`` steps of one episode's trace.
 
     :param trace: per-step arrays ``pos_m``, ``ref_pos_m``, ``accel_cmd``, ``clearance_m``
-        and ``cost`` (``eval.runner`` keeps them for Case III).
+        and ``cost`` (``tunnelflight.eval.runner`` keeps them for Case III).
     :param horizon: steps to keep, 1 .. len(trace).
     :return: ``common_horizon_steps`` and ``common_<field>`` for ``COMMON_HORIZON_FIELDS``.
     """

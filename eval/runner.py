@@ -1,7 +1,7 @@
 """Run one job inside a worker: build the env and the controller, fly, measure.
 
 ``run_job(job)`` is the one function every backend calls; it takes a picklable spec
-(``eval.specs``) and returns plain Python data (dicts of floats, bools, strings and,
+(``tunnelflight.eval.specs``) and returns plain Python data (dicts of floats, bools, strings and,
 when recorded, NumPy arrays), so results cross process and Ray boundaries unchanged.
 """
 
@@ -11,36 +11,43 @@ import time
 
 import numpy as np
 
-from eval import metrics
-from eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
-from eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 from tunnel_env.info import COLLISION_SURFACE_NAMES, TERMINATION_NAMES
+from tunnelflight.eval import metrics
+from tunnelflight.eval.protocols import LevelVerdict, hover_verdict, walk_hover_grid
+from tunnelflight.eval.specs import ControllerSpec, EpisodeJob, HoverSearchJob
 
 # Summary fields that measure wall-clock time: they differ between runs and backends.
 TIMING_FIELDS = ("solve_time_median_ms", "solve_time_p95_ms", "solve_time_max_ms", "job_wall_s")
-# Per-step arrays a Case III job keeps for the common-horizon metrics (eval.protocols).
+# Per-step arrays a Case III job keeps for the common-horizon metrics (tunnelflight.eval.protocols).
 TRACE_FIELDS = ("pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "cost")
 
 
-def make_env(kwargs: dict, max_episode_steps: int, shield: bool):
-    """The benchmark env for a job, behind the CBF shield when asked."""
-    import gymnasium as gym
+def controller_and_env(spec: ControllerSpec, kwargs: dict, max_episode_steps: int, policy=None):
+    """(env, policy, shielded) for one controller on ``TunnelFlight-v0`` with ``kwargs``:
+    episodes and videos build them here, the env through ``tunnelflight.train.envs.build_env``
+    (penalty 0: at deployment the shield only filters actions).
 
-    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+    :param policy: the in-process policy of an ``object`` controller.
+    """
+    from tunnelflight.train.envs import build_env
 
-    env = gym.make("TunnelFlight-v0", max_episode_steps=max_episode_steps, **kwargs)
-    if shield:
-        from tunnel_env.shield import CBFShield
+    if spec.scripted:
+        from tunnelflight import baselines
 
-        # penalty 0: at deployment the shield only filters actions, it does not reshape reward
-        env = CBFShield(env, penalty=0.0)
-    return env
+        env = build_env(shield=spec.shield, max_episode_steps=max_episode_steps, **kwargs)
+        policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
+                                       solver=spec.solver)
+        return env, policy, spec.shield
+    policy, shield, run_kwargs = load_controller(spec, kwargs.get("task", "bounding"), policy)
+    # the run's own env keywords (e.g. lookahead_steps) fix its observation size
+    kwargs = {**run_kwargs, **kwargs, "randomize": False}
+    return build_env(shield=shield, max_episode_steps=max_episode_steps, **kwargs), policy, shield
 
 
 def shipped_policy_name(name: str, task: str) -> str:
     """The shipped policy for ``ppo`` (trained without shield) or ``ppo_shield`` (trained
     behind it), found by the task and shield mode in each shipped config.json."""
-    from train.shipped import policy_configs
+    from tunnelflight.train.shipped import policy_configs
 
     mode = "none" if name == "ppo" else "train"
     runs = policy_configs()
@@ -55,8 +62,8 @@ def shipped_policy_name(name: str, task: str) -> str:
 
 
 def learned_tasks(spec: ControllerSpec) -> set[str]:
-    """Tasks a controller has a policy for (a run is trained on one task; see eval.policies)."""
-    from eval.policies import tasks
+    """Tasks a controller has a policy for (a run is trained on one task; see tunnelflight.eval.policies)."""
+    from tunnelflight.eval.policies import tasks
 
     return set(tasks(spec))
 
@@ -66,19 +73,19 @@ def load_controller(spec: ControllerSpec, task: str, policy=None):
 
     :param policy: the in-process policy of an ``object`` spec.
     """
-    from eval import policies
+    from tunnelflight.eval import policies
 
     if spec.name == "object":
         if policy is None:
             raise ValueError(f"controller {spec.label!r} is an in-process policy object; a worker "
-                             "cannot rebuild it (pass it to eval.evaluate, or name it module:attr)")
+                             "cannot rebuild it (pass it to tunnelflight.eval.evaluate, or name it module:attr)")
         return policies.as_policy(policy), spec.shield, {}
     if spec.name == "import":
         return policies.import_target(spec.target), spec.shield, {}
     if spec.name == "run":
         loaded = policies.load_files(spec, task)
     else:  # ppo / ppo_shield: a shipped policy
-        from train import load_policy
+        from tunnelflight.train import load_policy
 
         p = load_policy(shipped_policy_name(spec.name, task))
         loaded = policies.LoadedPolicy(p, p.config.task, bool(p.shield_at_eval), dict(p.config.env_kwargs))
@@ -92,23 +99,9 @@ def load_controller(spec: ControllerSpec, task: str, policy=None):
 def run_episode(job: EpisodeJob, policy=None) -> dict:
     """Fly one episode; return ``{"summary": {...}, "arrays": {...} | None}``.
 
-    :param policy: the in-process policy of an ``object`` controller (see eval.evaluate).
+    :param policy: the in-process policy of an ``object`` controller (see tunnelflight.eval.evaluate).
     """
-    spec = job.controller
-    kwargs = job.kwargs
-    task = kwargs.get("task", "bounding")
-    if spec.scripted:
-        import baselines
-
-        env = make_env(kwargs, job.max_episode_steps, spec.shield)
-        policy = baselines.make_policy(spec.name, env.unwrapped.config, preset=spec.preset,
-                                       solver=spec.solver)
-        shield = spec.shield
-    else:
-        policy, shield, run_kwargs = load_controller(spec, task, policy)
-        # the run's own env keywords (e.g. lookahead_steps) fix its observation size
-        kwargs = {**run_kwargs, **kwargs, "randomize": False}
-        env = make_env(kwargs, job.max_episode_steps, shield)
+    env, policy, shield = controller_and_env(job.controller, job.kwargs, job.max_episode_steps, policy)
     try:
         return _fly(env, policy, job, shield)
     finally:
@@ -166,7 +159,7 @@ def _fly(env, policy, job: EpisodeJob, shield: bool) -> dict:
 
 def summarize(arrays: dict, config, job: EpisodeJob, shield: bool, termination: str | None,
               collision_surface: str | None, steps: int) -> dict:
-    """Episode summary from per-step arrays (all metrics from ``eval.metrics``)."""
+    """Episode summary from per-step arrays (all metrics from ``tunnelflight.eval.metrics``)."""
     kw = job.kwargs
     task = kw.get("task", "bounding")
     pos, ref, u = arrays["pos_m"], arrays["ref_pos_m"], arrays["accel_cmd"]
@@ -233,7 +226,7 @@ def run_hover_search(job: HoverSearchJob, policy=None) -> dict:
     The top of the grid is the reference hover (proximity effects negligible there).
     Every level flies the same seed, so the same wind; each level is judged by the
     primary rule (stable hover without contact) and the secondary one (within ``tol_m``
-    of the reference hover); see ``eval.protocols``.
+    of the reference hover); see ``tunnelflight.eval.protocols``.
     """
     levels: list[dict] = []
     baseline: list[np.ndarray] = []

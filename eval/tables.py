@@ -1,7 +1,7 @@
 """Aggregate per-episode summaries over seeds and write the Markdown table, CSV and JSON.
 
 Numbers are "mean ± half-width of the 95 % confidence interval" over seeds (Student t;
-``eval.metrics.mean_ci95``). Booleans (maintain boundary, collision) are reported as
+``tunnelflight.eval.metrics.mean_ci95``). Booleans (maintain boundary, collision) are reported as
 the share of seeds, e.g. ``yes 10/10``; how the Case II walks ended as text
 ("collided at 0.06 m"). The paper's Table III values sit in their own columns on the
 right, only on the rows that measure what the paper printed. ``sensitivity`` re-applies
@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.metrics import mean_ci95
-from eval.paper import PAPER_CONTROLLERS, TABLE_III
+from tunnel_env.config import HOVER_SURFACES
+from tunnelflight.eval.metrics import mean_ci95
+from tunnelflight.eval.paper import PAPER_CONTROLLERS, TABLE_III
 
 
 def _case2_rows(surface: str) -> tuple:
@@ -222,7 +223,7 @@ def sensitivity(searches: Sequence[dict], tols_m: Sequence[float]) -> list[dict]
     :return: one row per search: controller, surface, seed, the stable-hover centre
         distance and ``tol_<m>`` = the secondary rule's centre distance at each tolerance.
     """
-    from eval.protocols import tolerance_sensitivity
+    from tunnelflight.eval.protocols import tolerance_sensitivity
 
     out = []
     for s in searches:
@@ -243,7 +244,7 @@ def sensitivity_table(rows: Sequence[dict], controllers: Sequence[str], tols_m: 
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = ["stable", *(f"tol_{t:g}" for t in tols_m)]
     for ctrl in controllers:
-        for surf in ("ground", "ceiling", "sidewall"):
+        for surf in HOVER_SURFACES:
             sel = [r for r in rows if r["controller"] == ctrl and r["surface"] == surf]
             if not sel:
                 continue

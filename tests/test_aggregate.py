@@ -13,7 +13,14 @@ import pytest
 
 pytest.importorskip("rliable")
 
-from eval.aggregate import aggregate_rows, expand_run_dirs, iqm, iqm_ci, main, score_matrix  # noqa: E402
+from tunnelflight.eval.aggregate import (  # noqa: E402
+    aggregate_rows,
+    expand_run_dirs,
+    iqm,
+    iqm_ci,
+    main,
+    score_matrix,
+)
 
 SHIPPED = Path(__file__).resolve().parents[1] / "train" / "policies" / "bounding_none"
 
@@ -80,6 +87,7 @@ def sweep(tmp_path):
     return root
 
 
+@pytest.mark.slow
 def test_cli_evaluates_each_training_seed_and_writes_both_csvs(sweep, tmp_path, capsys):
     assert expand_run_dirs([sweep]) == [sweep / "seed_0", sweep / "seed_1"]
     out = tmp_path / "out"

@@ -7,10 +7,10 @@ import importlib.util
 import numpy as np
 import pytest
 
-from eval.backends import run_jobs, run_local, run_serial
-from eval.protocols import episode_jobs, hover_jobs
-from eval.runner import TIMING_FIELDS
-from eval.specs import ControllerSpec
+from tunnelflight.eval.backends import run_jobs, run_local, run_serial
+from tunnelflight.eval.protocols import episode_jobs, hover_jobs
+from tunnelflight.eval.runner import TIMING_FIELDS
+from tunnelflight.eval.specs import ControllerSpec
 
 
 def _square_with_noise(job: int) -> tuple[int, float]:
@@ -18,6 +18,7 @@ def _square_with_noise(job: int) -> tuple[int, float]:
     return job, float(np.random.default_rng(job).normal())
 
 
+@pytest.mark.slow
 def test_local_pool_keeps_job_order_and_values():
     jobs = list(range(7))
     serial = run_serial(jobs, fn=_square_with_noise)
@@ -73,10 +74,12 @@ def test_serial_results_are_repeatable_and_seed_dependent(serial_results):
     assert a["seed"] != b["seed"] and a["tracking_error_rms_m"] != b["tracking_error_rms_m"]
 
 
+@pytest.mark.slow
 def test_local_backend_matches_serial(serial_results):
     _same(serial_results, run_jobs(_small_jobs(), backend="local", workers=2))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
 def test_ray_backend_matches_serial(serial_results):
     _same(serial_results, run_jobs(_small_jobs(), backend="ray", workers=2))

@@ -7,14 +7,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from baselines import make_policy
-from baselines.model import condensed_matrices, simulate
-from baselines.model_sim import level_clearance, make_obs, step
-from baselines.presets import get_preset
-from baselines.problem import MPCProblem
 from tunnel_env.barriers import delayed_stopping_point_barrier, sphere_barrier, surface_barrier
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
+from tunnelflight.baselines import make_policy
+from tunnelflight.baselines.model import condensed_matrices, simulate
+from tunnelflight.baselines.model_sim import level_clearance, make_obs, step
+from tunnelflight.baselines.presets import get_preset
+from tunnelflight.baselines.problem import MPCProblem
 
 DT = 0.1
 CFG_I = TunnelFlightConfig(task="bounding")
@@ -171,6 +171,7 @@ def test_qp_and_slsqp_agree_on_the_same_problem(controller, case):
         assert c.min() > -1e-6 and np.sum(np.abs(c) < 1e-5) >= 1  # some row active, none violated
 
 
+@pytest.mark.slow
 def test_qp_and_slsqp_agree_case_iii_surfaces():
     x0 = _state([5.0, 0.5, 0.35], [0.1, -0.3, -0.4])
     cfg = CFG_III
@@ -336,6 +337,7 @@ def _safe_start_i(rng, pol):
             return x
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2**31 - 1))
 def test_mpc_cbf_keeps_h_nonnegative_on_its_model_under_bounded_disturbance_case_i(seed):

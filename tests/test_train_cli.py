@@ -44,7 +44,7 @@ def _one_line_error(text: str) -> str:
 )
 def test_start_errors_are_one_line_and_write_nothing(argv, needle, tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from train.__main__ import main
+    from tunnelflight.train.__main__ import main
 
     run = tmp_path / "run"
     assert main(argv + ["--run-dir", str(run), "--progress-bar", "false"]) == 2
@@ -54,7 +54,7 @@ def test_start_errors_are_one_line_and_write_nothing(argv, needle, tmp_path, cap
 
 def test_unwritable_run_dir_is_one_line(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from train.__main__ import main
+    from tunnelflight.train.__main__ import main
 
     (tmp_path / "file").write_text("")
     assert main(FAST + ["--run-dir", str(tmp_path / "file" / "run")]) == 2
@@ -68,8 +68,8 @@ def test_unwritable_run_dir_is_one_line(tmp_path, capsys):
 
 def test_failed_start_folder_is_taken_over_and_malformed_files_refuse_resume(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
-    from train import run_dir as rd
-    from train.__main__ import main
+    from tunnelflight.train import run_dir as rd
+    from tunnelflight.train.__main__ import main
 
     run = tmp_path / "run"
     run.mkdir()
@@ -106,19 +106,20 @@ def test_failed_start_folder_is_taken_over_and_malformed_files_refuse_resume(tmp
     assert "run config" in _one_line_error(capsys.readouterr().err)
 
 
+@pytest.mark.slow
 def test_shipped_files_by_name_from_any_directory(tmp_path):
     """From a folder outside the repository: list and load the shipped policies by name,
     and find the rl-zoo3 hyperparameter files (the commands docs/training.md gives)."""
-    out = subprocess.run([sys.executable, "-m", "train", "--print-hyperparams", "ppo_shield"],
+    out = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--print-hyperparams", "ppo_shield"],
                          cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip())
     assert path.is_absolute() and path.name == "ppo_shield.yml" and "TunnelFlight-v0:" in path.read_text()
-    out = subprocess.run([sys.executable, "-m", "train", "--list-policies"], cwd=tmp_path, env=_env(),
+    out = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--list-policies"], cwd=tmp_path, env=_env(),
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "bounding_none\ttask=bounding\tshield=none" in out.stdout
     pytest.importorskip("stable_baselines3")
-    code = ("import train, numpy as np; names = train.list_policies(); print(names); "
+    code = ("import tunnelflight.train as train, numpy as np; names = train.list_policies(); print(names); "
             "p = train.load_policy('bounding_none'); env = p.make_env(); obs, _ = env.reset(seed=0); "
             "a, _ = p.predict(obs); print(p.config.task, a.shape)")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=_env(), capture_output=True,
@@ -128,9 +129,9 @@ def test_shipped_files_by_name_from_any_directory(tmp_path):
 
 
 def test_name_lookup_rules(tmp_path):
-    from train import list_policies
-    from train.policy import resolve_run_dir
-    from train.shipped import hyperparams_path, policy_dir
+    from tunnelflight.train import list_policies
+    from tunnelflight.train.policy import resolve_run_dir
+    from tunnelflight.train.shipped import hyperparams_path, policy_dir
 
     assert len(list_policies()) == 6
     assert resolve_run_dir("bounding_none") == policy_dir("bounding_none")
@@ -151,7 +152,7 @@ def _no_learn_extra(tmp_path: Path) -> Path:
 
 def test_train_without_the_learn_extra_says_which_to_install(tmp_path):
     env = _env(_no_learn_extra(tmp_path))
-    run = [sys.executable, "-m", "train"]
+    run = [sys.executable, "-m", "tunnelflight.train"]
     out = subprocess.run(run + ["--run-dir", str(tmp_path / "r")], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2

@@ -1,6 +1,6 @@
 """A trained policy with the SB3 ``predict`` call shape, normalisation folded in.
 
-    from train import load_policy
+    from tunnelflight.train import load_policy
     policy = load_policy("bounding_shield_train")     # a shipped policy by name, or a run folder
     env = policy.make_env()              # the benchmark task, shielded if the run says so
     obs, _ = env.reset(seed=0)
@@ -8,7 +8,7 @@
 
 ``predict`` takes raw observations (one or a batch) and applies the run's saved
 VecNormalize observation statistics itself, so callers never touch VecNormalize.
-Loading unpickles nothing that can run code (``train.sb3_files``, ``train.normstats``).
+Loading unpickles nothing that can run code (``tunnelflight.train.sb3_files``, ``tunnelflight.train.normstats``).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from train import run_dir as rd
-from train.config import TrainConfig
+from tunnelflight.train import run_dir as rd
+from tunnelflight.train.config import TrainConfig
 
 
 class TrainedPolicy:
@@ -63,11 +63,13 @@ class TrainedPolicy:
         :param shield: override whether the CBF shield wraps it (default: the run's mode).
         :param overrides: extra ``gym.make`` keywords (e.g. ``render_mode="rgb_array"``).
         """
-        from train.envs import make_env
+        from tunnelflight.train.envs import make_env
 
         cfg = self.config
         if shield is not None and cfg.is_tunnel:
-            cfg = cfg.replace(shield="deploy" if shield else "none", shield_penalty=0.0)
+            # learning-only fields go too: they only apply with shield='train'
+            cfg = cfg.replace(shield="deploy" if shield else "none", shield_penalty=0.0,
+                              shield_learn="sampled")
         return make_env(cfg, training=False, monitor=False, **overrides)
 
 
@@ -77,7 +79,7 @@ def resolve_run_dir(run_dir: str | os.PathLike) -> Path:
     A string without a path separator that names a shipped policy is that policy;
     write ``./bounding_none`` for a local folder of the same name.
     """
-    from train.shipped import list_policies, policy_dir
+    from tunnelflight.train.shipped import list_policies, policy_dir
 
     if isinstance(run_dir, str) and "/" not in run_dir and os.sep not in run_dir \
             and run_dir in list_policies():
@@ -88,7 +90,7 @@ def resolve_run_dir(run_dir: str | os.PathLike) -> Path:
 def load_policy(run_dir: str | os.PathLike, checkpoint: str | None = None, device: str = "cpu") -> TrainedPolicy:
     """Load a run's final policy (or one of its checkpoints).
 
-    :param run_dir: a shipped policy's name (``train.list_policies()``) or a run directory
+    :param run_dir: a shipped policy's name (``tunnelflight.train.list_policies()``) or a run directory
         written by ``python -m train``.
     :param checkpoint: None for the final ``model.zip``; ``"latest"`` or a checkpoint folder path.
     :raises CheckpointError: missing or corrupt files, with the path in the message.
@@ -113,15 +115,15 @@ def load_model_files(folder: str | os.PathLike, env=None, device: str = "cpu", a
 
     Nothing is unpickled but tensors (``torch.load(weights_only=True)``): the spaces
     come from meta.json, the statistics from vecnormalize.json, and every pickled entry
-    of the model zip is replaced (``train.sb3_files``).
+    of the model zip is replaced (``tunnelflight.train.sb3_files``).
 
     :param env: optional env (or VecEnv) whose spaces are used when meta.json has none.
-    :param algo_class: the SB3 class to load with (``train.trainer.algo_class``); None: PPO,
+    :param algo_class: the SB3 class to load with (``tunnelflight.train.trainer.algo_class``); None: PPO,
         enough to predict with any run (a PPO-Lagrangian zip loads as PPO without its multiplier).
     """
     from stable_baselines3 import PPO
 
-    from train.sb3_files import UnsafeModelError, load_model
+    from tunnelflight.train.sb3_files import UnsafeModelError, load_model
 
     folder = Path(folder)
     meta, blobs = rd.verified_files(folder)

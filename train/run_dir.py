@@ -14,8 +14,8 @@ place with ``os.replace``, so an interrupted write never leaves a half file unde
 real name. A checkpoint counts only once its ``meta.json`` exists; the meta holds the
 SHA-256 of the other two files and the observation and action spaces as data, so a
 damaged checkpoint is detected, not loaded. Nothing here is a pickle: the VecNormalize
-statistics are JSON (``train.normstats``) and the model zip is read without
-unpickling (``train.sb3_files``).
+statistics are JSON (``tunnelflight.train.normstats``) and the model zip is read without
+unpickling (``tunnelflight.train.sb3_files``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ EVALUATIONS = "evaluations.json"
 ROLLOUTS = "rollouts.json"
 MODEL = "model.zip"
 VECNORM = "vecnormalize.json"
-LEGACY_VECNORM = "vecnormalize.pkl"  # written by earlier versions; read only by train.convert
+LEGACY_VECNORM = "vecnormalize.pkl"  # written by earlier versions; read only by tunnelflight.train.convert
 META = "meta.json"
 SUMMARY = "summary.json"
 CURVE = "learning_curve.png"
@@ -106,8 +106,8 @@ def model_bytes(model) -> bytes:
 
 
 def vecnorm_bytes(vecnorm) -> bytes | None:
-    """VecNormalize statistics as JSON data (``train.normstats``), or None without one."""
-    from train.normstats import vecnorm_to_dict
+    """VecNormalize statistics as JSON data (``tunnelflight.train.normstats``), or None without one."""
+    from tunnelflight.train.normstats import vecnorm_to_dict
 
     if vecnorm is None:
         return None
@@ -116,7 +116,7 @@ def vecnorm_bytes(vecnorm) -> bytes | None:
 
 def spaces_meta(observation_space, action_space) -> dict:
     """The ``spaces`` entry of meta.json: both spaces as data."""
-    from train.normstats import space_to_dict
+    from tunnelflight.train.normstats import space_to_dict
 
     return {"observation": space_to_dict(observation_space), "action": space_to_dict(action_space)}
 
@@ -234,7 +234,7 @@ def verified_files(folder: str | os.PathLike) -> tuple[dict, dict[str, bytes]]:
 
 def read_spaces(meta: dict, where: str):
     """(observation space, action space) from meta.json's ``spaces`` entry, or None."""
-    from train.normstats import NormStatsError, space_from_dict
+    from tunnelflight.train.normstats import NormStatsError, space_from_dict
 
     spaces = meta.get("spaces")
     if spaces is None:
@@ -248,7 +248,7 @@ def read_spaces(meta: dict, where: str):
 
 def load_vecnorm(data: bytes | None, where: str, observation_space=None, action_space=None):
     """VecNormalize from vecnormalize.json bytes (no unpickling), or None without one."""
-    from train.normstats import NormStatsError, vecnorm_from_dict
+    from tunnelflight.train.normstats import NormStatsError, vecnorm_from_dict
 
     if data is None:
         return None
