@@ -12,6 +12,15 @@ from tunnel_env.barriers import BarrierParams
 from tunnelflight.baselines.names import CONTROLLERS, PRESETS, SOLVERS  # noqa: F401  (re-exported)
 
 
+def default_barrier() -> BarrierParams:
+    """The default preset's barrier: ``BarrierParams.default()`` with the Case I sphere rows on
+    the stopping-point barrier (``sphere_form = "stopping"``) and the paper's gamma = 3 /s in
+    its linear condition (``stop_gamma``; the shield keeps 2). The braking form h1 is blind to
+    tangential speed and let 2 of 100 Case I episodes leave the sphere with the wind at its
+    bound; see docs/controllers.md §4-5. (The paper preset keeps h1.)"""
+    return BarrierParams.default().with_(sphere_form="stopping", stop_gamma=3.0)
+
+
 @dataclass(frozen=True)
 class MPCParams:
     """Weights and numerics of the MPC (cost g1 + g2 of paper §VI-A).
@@ -81,7 +90,7 @@ class MPCParams:
     slsqp_maxiter: int = 200
     slsqp_ftol: float = 1e-6
     row_tol: float = 1e-4
-    barrier: BarrierParams = field(default_factory=BarrierParams.default)
+    barrier: BarrierParams = field(default_factory=default_barrier)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and 1 <= self.horizon_steps <= 200):
@@ -128,14 +137,14 @@ def get_preset(preset: str | MPCParams, **overrides) -> MPCParams:
     :param preset: "paper" (Table II: gamma 3, lambda 8, z 3, the weights, nominal
         barrier with a_max = axis limit, no input-rate term) or "default" (the same
         weights plus w_input_rate = 1; barrier with small lambda, a_max tightened by
-        the disturbance bound, robust rows).
+        the disturbance bound, robust rows, Case I on the stopping-point barrier).
     """
     if isinstance(preset, MPCParams):
         params = preset
     elif preset == "paper":
         params = MPCParams(w_input_rate=0.0, tilt_coupling=False, barrier=BarrierParams.paper())
     elif preset == "default":
-        params = MPCParams(barrier=BarrierParams.default())
+        params = MPCParams(barrier=default_barrier())
     else:
         raise ValueError(f"preset must be one of {PRESETS} or an MPCParams, got {preset!r}")
     if overrides:

@@ -13,7 +13,11 @@ Safety rows c(U) >= 0, one per predicted step and barrier (m = 1 sphere, 4 surfa
 
 * ``mpc_hc``:  Case I  r - |q_i| >= 0;  Cases II/III  gap_ij = clearance_j + n_j.(p_i - p_0) - d_s >= 0,
   for i = 1..N.
-* ``mpc_cbf``: the discrete-time condition, for i = 0..N-1,
+* ``mpc_cbf``, Case I, default preset (``sphere_form = "stopping"``): the stopping point
+  after the inner loop's lag, h1d = r - |q + w (lag + |w|_v / (2 a_b))|, with the linear
+  condition ``h1d(x_{i+1}) - (1 - t_s stop_gamma) h1d(x_i) - margin_{i+1} >= 0``
+  (h1d is a distance, so its decay is linear).
+* ``mpc_cbf``, otherwise: the discrete-time condition, for i = 0..N-1,
   ``h(x_{i+1}) - phi(h(x_i)) - margin_{i+1} >= 0`` with ``phi(h) = h - t_s gamma (h^z - lambda)``
   evaluated at h clipped to [-h*, h*], ``h* = (t_s gamma z)^(-1/(z-1))``, where phi has
   its stationary points: the plain discrete condition lets h fall *further* the larger h
@@ -33,7 +37,13 @@ import math
 
 import numpy as np
 
-from tunnel_env.barriers import SURFACE_NORMALS, barrier_kind, sphere_barrier, surface_barrier
+from tunnel_env.barriers import (
+    SURFACE_NORMALS,
+    barrier_kind,
+    delayed_stopping_point_barrier,
+    sphere_barrier,
+    surface_barrier,
+)
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
 from tunnel_env.shield import attitude_accel
@@ -100,10 +110,15 @@ class MPCProblem:
         self.surface_ds = bp.surface_safe_distance(config) if cbf else np.full(4, config.min_clearance_m)
         self.disturbance = bp.disturbance(config) if bp.robust else 0.0
         # MPC-CBF evaluates the surface barriers at the lag-shifted state (p + lag v, v + lag a):
-        # see barriers(). Not the sphere's: the shift is exact for a double integrator only when
-        # every axis has the same lag (here 0.2 s horizontally, 0.02 s vertically), and on the
-        # sphere it measured worse (Case I, 100 seeds: 1 left the sphere by 0.43 m and hit a
-        # wall with the shift, docs/controllers.md §5)
+        # see barriers(). Not the sphere's: inside a sphere the shifted position being inside
+        # implies the true one only when every axis has the same lag (here 0.2 s horizontally,
+        # 0.02 s vertically), and the shift feeds the attitude (a_0) back into the rows, which
+        # on the sphere measured worse (h1: 1 of 100 left by 0.43 m and hit a wall; h1s: its
+        # commands oscillated at 2.5 Hz, CHANGELOG). The stopping-point rows carry the lag as a
+        # coasting delay before braking instead (delayed_stopping_point_barrier)
+        # MPC-CBF's sphere rows on the stopping-point barrier (default preset): h1s sees the
+        # tangential speed that h1 is blind to; its condition is linear (metres), see _phi
+        self.sphere_stop = cbf and self.kind == "sphere" and bp.sphere_form == "stopping"
         self.lag = bp.lags() if cbf and self.kind == "surface" else np.zeros(3)
         self.a0 = np.zeros(3)
         # per row: the lag and disturbance bound along the barrier's normal (sphere: any direction)
@@ -117,6 +132,10 @@ class MPCProblem:
             self.row_disturbance = np.full(1, self.disturbance)
         self.suction_row = np.zeros(0)  # ceiling first-row coefficient on u_z(0), set per step
         self.radius = config.sphere_radius_m - (bp.radius_margin_m if controller == "mpc_cbf" else 0.0)
+        if self.sphere_stop and not 0.0 < dt * bp.stop_gamma <= 1.0:
+            raise ValueError(
+                f"barrier.stop_gamma must be in (0, 1 / control_dt_s] = (0, {1.0 / dt:g}] 1/s for the "
+                f"discrete sphere rows (h1s may not be asked to fall below 0 in one step), got {bp.stop_gamma!r}")
         z, g = bp.z, bp.gamma
         self._h_star = math.inf if z == 1 else (dt * g * z) ** (-1.0 / (z - 1))
         self.margin = np.zeros((N + 1, max(self.m, 1)))
@@ -236,6 +255,13 @@ class MPCProblem:
         if self.kind == "sphere":
             q = P - self.center_rel[: P.shape[0]]  # steps 0..len(P)-1
             w = V - self.center_vel
+            if self.sphere_stop:
+                # the inner loop's lag as a coasting delay before braking (not as the
+                # surfaces' lag shift, which feeds the attitude back; see docs §4)
+                bp = self.params.barrier
+                h, dq, dw = delayed_stopping_point_barrier(q, w, self.radius, bp.stop_brake_mps2,
+                                                           bp.lag_xy_s, eps, bp.stop_speed_eps_mps)
+                return h[:, None], dq[:, None, :], dw[:, None, :]
             h, dq, dw = sphere_barrier(q, w, self.radius, self.accel_max, eps)
             return h[:, None], dq[:, None, :], dw[:, None, :]
         gap = self.clearance + P @ SURFACE_NORMALS.T - self.surface_ds
@@ -245,6 +271,9 @@ class MPCProblem:
     def _phi(self, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Monotone discrete decay bound phi(h) and its derivative (see module doc)."""
         bp = self.params.barrier
+        if self.sphere_stop:  # h1s is a distance: the linear decay h - t_s stop_gamma h
+            k = 1.0 - self.dt * bp.stop_gamma
+            return k * h, np.full_like(h, k)
         hc = np.clip(h, -self._h_star, self._h_star)
         phi = hc - self.dt * bp.gamma * (hc**bp.z - bp.lam)
         inside = np.abs(h) < self._h_star

@@ -25,8 +25,9 @@ Smoothing (so that every value and gradient is finite and h keeps its sign):
 * ``|q|`` is replaced by ``sqrt(|q|^2 + eps^2)`` (>= |q|, so r - |q| is conservative)
   and the direction by ``q / sqrt(|q|^2 + eps^2)``: finite at the centre.
 
-A third form, for the shield (``BarrierParams.sphere_form = "stopping"``; MPC-CBF keeps
-the braking form), is the stopping-point barrier of the sphere::
+A third form (``BarrierParams.sphere_form = "stopping"``: the shield's, and MPC-CBF's in
+its default preset, there after the lag's delay; the paper preset keeps the braking
+form), is the stopping-point barrier of the sphere::
 
       h1s = r - |q + w |w|_v / (2 a_b)|
 
@@ -78,22 +79,25 @@ class BarrierParams:
     :param radius_margin_m: Case I, shrink the sphere radius by this much (>= 0).
     :param eps_m: smoothing length of the square root and of the centre direction
         (m, in (0, 0.1]; 1 mm, assumption).
-    :param sphere_form: Case I barrier, "braking" (h1 above; MPC-CBF) or "stopping"
-        (the stopping-point barrier h1s, the shield's).
+    :param sphere_form: Case I barrier, "braking" (h1 above; the paper preset of MPC-CBF)
+        or "stopping" (the stopping-point barrier: h1s in the shield, h1s after the lag's
+        delay, :func:`delayed_stopping_point_barrier`, in MPC-CBF's default preset).
     :param stop_brake_mps2: a_b of h1s, the deceleration the vehicle is trusted to
         deliver on top of the disturbance (m/s^2, > 0; assumption, 1.5: with the
         wind bound 0.8 the inner loop must produce 2.3 m/s^2 in any direction, which
         it can even while the vertical command lowers the thrust, see
         docs/controllers.md).
-    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption).
+    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption: 2 in the
+        shield; MPC-CBF's default preset uses 3, the paper's gamma, see docs/controllers.md §5).
     :param stop_speed_eps_mps: v_eps of h1s (m/s, > 0; assumption): keeps the
         control authority dh/dw nonzero at rest, at the price of v_eps |w| / (2 a_b)
         of extra stopping distance.
     :param lag_xy_s: first-order lag (s, >= 0) of the delivered horizontal acceleration
         behind the command, as MPC-CBF's rows model it (assumption: the inner loop's
         equivalent lag for a full reversal, measured 0.21 s; 0.14 s for a step).
-        The rows evaluate h at the lag-shifted state (p + lag v, v + lag a), which
-        obeys a double integrator in the command exactly (docs/controllers.md §4).
+        The surface rows evaluate h at the lag-shifted state (p + lag v, v + lag a), which
+        obeys a double integrator in the command exactly (docs/controllers.md §4); the
+        sphere's stopping-point rows take it as the delay before braking.
     :param lag_z_s: the same for the vertical (s, >= 0; the motor lag, measured 0.018 s).
     :param min_brake_mps2: robust presets: the ceiling's safe distance is raised until
         the push-down left after ceiling suction, the disturbance bound and gamma lambda
@@ -388,6 +392,41 @@ def stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, eps: float 
     H, DQ, DW = np.empty(Q.shape[0]), np.empty_like(Q), np.empty_like(Q)
     _stopping_point_batch(Q, W, float(radius_m), float(brake_mps2), float(eps), float(speed_eps_mps), H, DQ, DW)
     return H.reshape(shape), DQ.reshape(shape + (3,)), DW.reshape(shape + (3,))
+
+
+def delayed_stopping_point_barrier(q, w, radius_m: float, brake_mps2: float, delay_s: float,
+                                   eps: float = 1e-3, speed_eps_mps: float = 0.05):
+    """Stopping point after a delay: h1d = r - |p_d|, p_d = q + w (T + |w|_v / (2 a_b)) (smoothed).
+
+    The vehicle coasts at w for the delay T, then brakes at a_b against w: both legs lie
+    on the ray from q along w, so the path is the segment [q, p_d] and the sphere being
+    convex, p_d inside means the whole path is. A first-order lag of time constant T,
+    starting from zero delivered acceleration, decelerates at least as fast as the delay
+    (its cumulative deceleration a_b (t - T (1 - e^(-t/T))) >= a_b max(t - T, 0)), so it
+    stops short of p_d. T = 0 is :func:`stopping_point_barrier`.
+
+    :param q: (..., 3) position relative to the centre, p - c (m).
+    :param w: (..., 3) velocity relative to the centre's, v - v_c (m/s).
+    :param radius_m: sphere radius r > 0 (m).
+    :param brake_mps2: deceleration a_b > 0 the vehicle delivers (m/s^2).
+    :param delay_s: T >= 0 (s), the coasting time before braking.
+    :param eps: smoothing length of |p_d| (m) > 0.
+    :param speed_eps_mps: v_eps > 0 (m/s), |w|_v = sqrt(|w|^2 + v_eps^2).
+    :return: (h (...), dh_dq (..., 3), dh_dw (..., 3)).
+    """
+    if not (math.isfinite(delay_s) and delay_s >= 0):
+        raise ValueError(f"delay_s must be a finite number >= 0 s, got {delay_s!r}")
+    q, w = np.broadcast_arrays(np.asarray(q, dtype=float), np.asarray(w, dtype=float))
+    k = 0.5 / float(brake_mps2)
+    sw = np.sqrt(np.sum(w * w, axis=-1) + speed_eps_mps**2)
+    lead = delay_s + k * sw  # s: p_d = q + lead w
+    pd = q + lead[..., None] * w
+    npd = np.sqrt(np.sum(pd * pd, axis=-1) + eps * eps)
+    n = pd / npd[..., None]
+    wn = np.sum(w * n, axis=-1) / sw
+    # d p_d / d w = lead I + k w w^T / |w|_v, symmetric
+    dh_dw = -(lead[..., None] * n + k * w * wn[..., None])
+    return radius_m - npd, -n, dh_dw
 
 
 def surface_barrier(gap_m, vn_mps, accel_max_mps2: float, eps: float = 1e-3):
