@@ -16,7 +16,6 @@ from tunnel_env.barriers import (
     braking_term,
     cbf_rows,
     delayed_stopping_point_barrier,
-    lagged_sphere_rows,
     sphere_barrier,
     stopping_point_barrier,
     surface_barrier,
@@ -301,44 +300,12 @@ def test_delayed_stopping_set_is_viable_for_a_first_order_lag():
     assert checked > 50
 
 
-def test_lagged_rows_are_exact_at_the_linearisation_point_and_affine_in_the_state():
-    cfg = TunnelFlightConfig(task="bounding")
-    params = BarrierParams.default().with_(sphere_form="stopping", robust=False)
-    rng = np.random.default_rng(4)
-    q, w = rng.uniform(-0.3, 0.3, (5, 3)), rng.normal(0, 0.5, (5, 3))
-    a_now, u = rng.uniform(-3, 3, (5, 3)), rng.uniform(-3, 3, (5, 3))
-    A, b, h_u = lagged_sphere_rows(q, w, a_now, u, 0.4, params, cfg, 0.15)
-    # value at u_ref: H(x(T; u)); the row A u >= b there reads H(x(T; u)) >= (1 - gamma T) H(x0)
-    T, tau = cfg.control_dt_s, 0.15
-    e = math.exp(-T / tau)
-    ax = a_now.copy()
-    ax[:, 2] = 0.0
-    # simulate the first-order lag (x, y) and instant z over T, then the lag hold
-    dt, qq, ww, aa = 1e-4, q.copy(), w.copy(), ax.copy()
-    for _ in range(round(T / dt)):
-        aa[:, :2] += (u[:, :2] - aa[:, :2]) * (1 - math.exp(-dt / tau))
-        aa[:, 2] = u[:, 2]
-        qq += ww * dt + 0.5 * aa * dt * dt
-        ww += aa * dt
-    lag = np.array([tau, tau, 0.0])
-    h_sim, _, _ = stopping_point_barrier(qq + lag * ww + 0.5 * lag**2 * aa, ww + lag * aa, 0.4,
-                                         params.stop_brake_mps2, params.eps_m, params.stop_speed_eps_mps)
-    np.testing.assert_allclose(h_u, h_sim, atol=2e-3)
-    assert e > 0 and A.shape == (5, 3) and b.shape == (5,)
-    # robust rows are stricter by the disturbance margin
-    _, b_rob, _ = lagged_sphere_rows(q, w, a_now, u, 0.4, params.with_(robust=True), cfg, 0.15)
-    assert np.all(b_rob > b)
-
-
 def test_sphere_form_is_validated_and_mpc_default_unchanged():
     assert BarrierParams.default().sphere_form == "braking"
     with pytest.raises(ValueError, match="sphere_form must be one of"):
         BarrierParams(sphere_form="round")
     with pytest.raises(ValueError, match="stop_brake_mps2 must be a finite number > 0"):
         BarrierParams(stop_brake_mps2=0.0)
-    with pytest.raises(ValueError, match="hold_s and lag_s must be finite and > 0"):
-        lagged_sphere_rows(np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), 0.4,
-                           BarrierParams(), TunnelFlightConfig(), 0.2, hold_s=0.0)
 
 
 # ---- the safety argument's ingredients (docs/controllers.md §4) ------------------------

@@ -1,4 +1,5 @@
-"""Control barrier functions of TunnelFlight: the one copy used by MPC-CBF and the shield.
+"""Control barrier functions of TunnelFlight, as MPC-CBF uses them (the shield's certificate,
+tunnel_env.safety, takes its safe distances, pushes and disturbance bounds from here).
 
 h >= 0 is safe. Both barriers are the braking-distance form of Wang, Ames and
 Egerstedt (2017), which is what the paper's printed h1/h2 intend (the printed h1 is
@@ -25,9 +26,9 @@ Smoothing (so that every value and gradient is finite and h keeps its sign):
 * ``|q|`` is replaced by ``sqrt(|q|^2 + eps^2)`` (>= |q|, so r - |q| is conservative)
   and the direction by ``q / sqrt(|q|^2 + eps^2)``: finite at the centre.
 
-A third form (``BarrierParams.sphere_form = "stopping"``: the shield's, and MPC-CBF's in
-its default preset, there after the lag's delay; the paper preset keeps the braking
-form), is the stopping-point barrier of the sphere::
+A third form (``BarrierParams.sphere_form = "stopping"``: MPC-CBF's in its default
+preset, after the lag's delay; the paper preset keeps the braking form), is the
+stopping-point barrier of the sphere::
 
       h1s = r - |q + w |w|_v / (2 a_b)|
 
@@ -80,15 +81,15 @@ class BarrierParams:
     :param eps_m: smoothing length of the square root and of the centre direction
         (m, in (0, 0.1]; 1 mm, assumption).
     :param sphere_form: Case I barrier, "braking" (h1 above; the paper preset of MPC-CBF)
-        or "stopping" (the stopping-point barrier: h1s in the shield, h1s after the lag's
-        delay, :func:`delayed_stopping_point_barrier`, in MPC-CBF's default preset).
+        or "stopping" (the stopping-point barrier h1s; after the lag's delay,
+        :func:`delayed_stopping_point_barrier`, in MPC-CBF's default preset).
     :param stop_brake_mps2: a_b of h1s, the deceleration the vehicle is trusted to
         deliver on top of the disturbance (m/s^2, > 0; assumption, 1.5: with the
         wind bound 0.8 the inner loop must produce 2.3 m/s^2 in any direction, which
         it can even while the vertical command lowers the thrust, see
         docs/controllers.md).
-    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption: 2 in the
-        shield; MPC-CBF's default preset uses 3, the paper's gamma, see docs/controllers.md §5).
+    :param stop_gamma: gamma of h1s's linear condition (1/s, > 0; assumption: 2 here;
+        MPC-CBF's default preset uses 3, the paper's gamma, see docs/controllers.md §5).
     :param stop_speed_eps_mps: v_eps of h1s (m/s, > 0; assumption): keeps the
         control authority dh/dw nonzero at rest, at the price of v_eps |w| / (2 a_b)
         of extra stopping distance.
@@ -511,150 +512,3 @@ def cbf_rows(obs, layout: ObsLayout, config: TunnelFlightConfig, params: Barrier
     if params.robust:
         b = b + np.linalg.norm(dh_dv, axis=-1) * params.disturbance(config)
     return dh_dv, b
-
-
-def lagged_sphere_rows(q, w, a_now, u_ref, radius_m: float, params: BarrierParams, config: TunnelFlightConfig,
-                       lag_s: float, hold_s: float | None = None):
-    """Discrete-time, lag-aware Case I condition on the stopping-point barrier, as rows A u >= b.
-
-    Plant model (horizontal): the delivered acceleration a follows the command u with a
-    first-order lag, a' = (u - a) / lag_s, starting from ``a_now`` (read from the
-    attitude); vertical: a = u at once. ``H(q, w, a) = h1s(q + lag_s w + lag_s^2 a / 2,
-    w + lag_s a)`` (per axis, lag 0 vertically) is h1s after holding the present
-    acceleration for the lag, which for a braking command is conservative against the
-    first-order response. The condition over a hold time T (the command held; default
-    one control period) is
-
-        H(x(T; u)) >= (1 - stop_gamma T) H(x(0)) + delta
-
-    with x(T; u) affine in u and H linearised at ``u_ref``; delta = d (T + lag)^2 / 2 +
-    |dh/dw| d (T + lag) covers a disturbance of norm <= d (params.disturbance) acting
-    over the period and the lag (when params.robust).
-
-    :param q, w: (n, 3) position and velocity relative to the sphere's centre (m, m/s).
-    :param a_now: (n, 3) present delivered acceleration, m/s^2 (its z entry is ignored).
-    :param u_ref: (n, 3) linearisation point, world acceleration command (m/s^2).
-    :param radius_m: sphere radius (m).
-    :param lag_s: the horizontal lag constant (s, > 0).
-    :param hold_s: T, how long the command is taken as held (s, > 0); None: one control
-        period. The shield uses two periods (0.2 s, the lag's length), see docs/training.md.
-    :return: (A (n, 3), b (n,), H(x(T; u_ref)) (n,) minus delta, i.e. the row's value at u_ref).
-    """
-    q, w, a_now, u_ref = (np.ascontiguousarray(x, dtype=float).reshape(-1, 3) for x in (q, w, a_now, u_ref))
-    n = q.shape[0]
-    T = config.control_dt_s if hold_s is None else float(hold_s)
-    if not (math.isfinite(T) and T > 0 and math.isfinite(lag_s) and lag_s > 0):
-        raise ValueError(f"hold_s and lag_s must be finite and > 0 s, got {hold_s!r}, {lag_s!r}")
-    A, b, value = np.empty((n, 3)), np.empty(n), np.empty(n)
-    d = params.disturbance(config) if params.robust else 0.0
-    _lagged_rows_batch(q, w, a_now, u_ref, float(radius_m), params.stop_brake_mps2, params.eps_m,
-                       params.stop_speed_eps_mps, params.stop_gamma, T, float(lag_s), d, A, b, value)
-    return A, b, value
-
-
-@njit(cache=True)
-def _lagged_rows_batch(Q, W, ACC, U, r, ab, eps, veps, gamma, T, lag, d, A, b, value):
-    """lagged_sphere_rows for each row i (compiled: the shield calls it every step)."""
-    e = math.exp(-T / lag)
-    # x(T) = c + D u per axis: exact first-order lag response (x, y); z: a = u at once.
-    cw_a = lag * (1.0 - e)
-    cw_u = T - cw_a
-    cq_a = lag * (T - lag * (1.0 - e))
-    cq_u = 0.5 * T * T - cq_a
-    ca_a = e
-    ca_u = 1.0 - e
-    # then hold the acceleration reached for the lag: q_L = q1 + lag w1 + lag^2 a1 / 2, w_L = w1 + lag a1
-    dq_h = cq_u + lag * cw_u + 0.5 * lag * lag * ca_u
-    dw_h = cw_u + lag * ca_u
-    kq_h = cq_a + lag * cw_a + 0.5 * lag * lag * ca_a
-    kw_h = cw_a + lag * ca_a
-    Dq = np.array([dq_h, dq_h, 0.5 * T * T])
-    Dw = np.array([dw_h, dw_h, T])
-    span = T + lag
-    for i in range(Q.shape[0]):
-        q1 = np.empty(3)
-        w1 = np.empty(3)
-        q0 = np.empty(3)
-        w0 = np.empty(3)
-        for j in range(3):
-            tau = lag if j < 2 else 0.0
-            a0 = ACC[i, j] if j < 2 else 0.0
-            kq = kq_h if j < 2 else 0.0
-            kw = kw_h if j < 2 else 0.0
-            q1[j] = Q[i, j] + W[i, j] * (T + tau) + a0 * kq + Dq[j] * U[i, j]
-            w1[j] = W[i, j] + a0 * kw + Dw[j] * U[i, j]
-            q0[j] = Q[i, j] + tau * W[i, j] + 0.5 * tau * tau * a0
-            w0[j] = W[i, j] + tau * a0
-        h1, g0, g1, g2, v0, v1, v2 = _stopping_point_one(q1[0], q1[1], q1[2], w1[0], w1[1], w1[2],
-                                                          r, ab, eps, veps)
-        h0 = _stopping_point_one(q0[0], q0[1], q0[2], w0[0], w0[1], w0[2], r, ab, eps, veps)[0]
-        A[i, 0] = g0 * Dq[0] + v0 * Dw[0]
-        A[i, 1] = g1 * Dq[1] + v1 * Dw[1]
-        A[i, 2] = g2 * Dq[2] + v2 * Dw[2]
-        delta = d * (0.5 * span * span + math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) * span)
-        b[i] = ((1.0 - gamma * T) * h0 + delta - h1
-                + A[i, 0] * U[i, 0] + A[i, 1] * U[i, 1] + A[i, 2] * U[i, 2])
-        value[i] = h1 - delta
-
-
-# ---- compiled single-pass kernels for the shield (same formulas as above) ---------------
-@njit(cache=True)
-def attitude_accel_batch(obs, euler_i, last_z_i, g, accel_z, out):
-    """Horizontal acceleration of the present attitude, per row of obs (shield.attitude_accel's formula).
-
-    :param obs: (n, obs_dim) observations; euler_i: start of euler_rad; last_z_i: index of
-        the last vertical command; g, accel_z: gravity and the z accel limit (m/s^2).
-    :param out: (n, 3) filled with m/s^2 (z entry 0).
-    """
-    for i in range(obs.shape[0]):
-        r, p, y = obs[i, euler_i], obs[i, euler_i + 1], obs[i, euler_i + 2]
-        cr, cp, cy = math.cos(r), math.cos(p), math.cos(y)
-        sr, sp, sy = math.sin(r), math.sin(p), math.sin(y)
-        zz = max(cp * cr, 0.2)
-        lift = (g + obs[i, last_z_i] * accel_z) / zz
-        out[i, 0] = lift * (cy * sp * cr + sy * sr)
-        out[i, 1] = lift * (sy * sp * cr - cy * sr)
-        out[i, 2] = 0.0
-
-
-@njit(cache=True)
-def predicted_surface_rows_batch(obs, acc, horizons, lag, vel_i, clear_i, normals, min_clear, a_max, eps,
-                                 gamma, z, lam, dist, A, b):
-    """cbf_rows of the surface barriers at the states predicted ``horizons`` ahead, one pass.
-
-    The prediction is shield.predict_obs's (present acceleration ``acc`` held for
-    ``lag``, then coasting); the rows are cbf_rows's for Cases II/III with a unit-normal
-    dh_dv (robust term ``dist`` per row, 0 when not robust).
-
-    :param obs: (n, obs_dim); acc: (n, 3) from attitude_accel_batch; horizons: (K,) s.
-    :param normals: (4, 3) SURFACE_NORMALS; min_clear, a_max: (4,) d_s and a_max per surface.
-    :param A: (n, K * 4, 3) filled with dh_dv; b: (n, K * 4) filled with the right-hand sides.
-    """
-    se = math.sqrt(eps)
-    m = normals.shape[0]
-    for i in range(obs.shape[0]):
-        for kk in range(horizons.shape[0]):
-            t = horizons[kk]
-            ta = min(t, lag)
-            f = ta * (t - 0.5 * ta)
-            for j in range(m):
-                row = kk * m + j
-                dpn = 0.0
-                vn = 0.0
-                for c in range(3):
-                    nc = normals[j, c]
-                    dp = obs[i, vel_i + c] * t + acc[i, c] * f
-                    dpn += dp * nc
-                    vn += (obs[i, vel_i + c] + acc[i, c] * ta) * nc
-                    A[i, row, c] = nc
-                gap = obs[i, clear_i + j] + dpn - min_clear[j]
-                k = math.sqrt(2.0 * a_max[j])
-                if gap >= 0.0:
-                    root = math.sqrt(gap + eps)
-                    s = k * (root - se)
-                    ds = k / (2.0 * root)
-                else:
-                    s = k * gap / (2.0 * se)
-                    ds = k / (2.0 * se)
-                h = s + vn
-                b[i, row] = -(ds * vn) - gamma * (h**z - lam) + dist

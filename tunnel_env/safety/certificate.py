@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from tunnel_env.inner_loop import sqrt_rate, tilt_scale
-from tunnel_env.safety.model import BRAKE_STEP_S, M, ROLLOUT_HORIZON_S, ROLLOUT_STEP_S
+from tunnel_env.safety.model import BRAKE_STEP_S, ROLLOUT_HORIZON_S, ROLLOUT_STEP_S, M
 
 _M_DT, _M_G = M["dt_s"], M["gravity_mps2"]
 _M_AX, _M_AY, _M_AZ, _M_AYAW = M["act_x"], M["act_y"], M["act_z"], M["act_yaw"]

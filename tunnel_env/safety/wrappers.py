@@ -17,10 +17,10 @@ import gymnasium as gym
 import numpy as np
 
 from tunnel_env.safety.certificate import filter_batch, filter_batch_parallel, obs_index
+from tunnel_env.safety.model import ShieldParams, build_model
 
 # Batches at least this large use the parallel kernel (below it, waking threads costs more).
 PARALLEL_MIN_BATCH = 64
-from tunnel_env.safety.model import ShieldParams, build_model
 
 INFO_KEYS = ("shield_intervened", "shield_certified", "shield_correction", "shield_action")
 
@@ -187,7 +187,7 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         self._obs = np.array(obs, copy=True)
         if self._next_step_reset:
             self._autoreset = np.logical_or(terminated, truncated)
-        for key, value in zip(INFO_KEYS, (hit, cert, corr, applied)):
+        for key, value in zip(INFO_KEYS, (hit, cert, corr, applied), strict=True):
             info[key] = value
             info["_" + key] = self._mask
         if self.penalty:
