@@ -1,126 +1,137 @@
-"""Safety counts of the CBF shield, and its per-step cost split by solver use.
+"""Cost of the CBF shield: one step of a shielded env against the unshielded one, single
+and batched, optionally beside another tree's shield (e.g. the commit before).
 
-    python bench/shield_step.py                  # counts table (markdown) + timings
-    python bench/shield_step.py --seeds 40 --steps 200
+    python bench/shield_step.py [--rounds 5] [--num-envs 256 4096] [--steps 20]
+    python bench/shield_step.py --against DIR     # also DIR's tunnel_env, same protocol
 
-Counts: for Case I (bounding: leaving the sphere) and Case III (proximity: collision),
-three policies (uniform random; a constant full push: a random direction in Case I,
-one of eight walls/ground/ceiling/corner directions in Case III; a push that turns
-every 2 s), wind at its bound (wind_std_mps2 = 50 saturates at wind_max_mps2), with
-and without the shield; the same seeds for both. Timing: the shield's whole cost per step
-(``ShieldCore.filter`` on the observations and actions met in the runs above: rows,
-check, QP when it intervenes), median and 95th percentile, split by whether it
-intervened, and on batches of 16 observations (CBFShieldVector's call); and PIQP set up
-per call against one solver updated in place.
+Per task (bounding = Case I, proximity = Case III), wind at its bound, uniform random
+actions (seeded): the vector env's env-steps/s with and without ``CBFShieldVector`` in
+the same round, alternating, median over rounds, and their ratio; and the single-env
+shield's filter cost per step (median and 95th percentile, microseconds), timed around
+the filter call alone. ``--against DIR`` runs the same measurement with ``PYTHONPATH``
+set to DIR in a fresh interpreter per round (the measuring code is this file for both,
+so only the public wrappers are used) and prints both trees side by side. The machine's
+speed moves with its load: read the ratios, measured side by side, not the rates.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
-import tunnel_env  # noqa: F401
-from tunnel_env.adversaries import count_violations
+TASKS = ("bounding", "proximity")
+WIND_AT_BOUND = {"wind_std_mps2": 50.0}
 
 
-def filter_timing(record: list, repeats: int = 3) -> dict:
-    """Median and 95th percentile (us) of one ShieldCore.filter call per step, by intervention."""
-    out: dict[bool, list[float]] = {False: [], True: []}
-    for core, obs, a in record:
-        o, act = obs[None], np.asarray(a)[None]
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            _, hit, *_ = core.filter(o, act)
-            best = min(best, time.perf_counter() - t0)
-        out[bool(hit[0])].append(best * 1e6)
+def vector_rates(task: str, num_envs: int, steps: int) -> tuple[float, float]:
+    """(unshielded, shielded) env-steps/s of the native vector env, one after the other."""
+    import tunnel_env  # noqa: F401
+    from tunnel_env.shield import CBFShieldVector
+
+    out = []
+    for shielded in (False, True):
+        env = gym.make_vec("TunnelFlight-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
+                           task=task, **WIND_AT_BOUND)
+        if shielded:
+            env = CBFShieldVector(env)
+        rng = np.random.default_rng(0)
+        env.reset(seed=0)
+        env.step(rng.uniform(-1, 1, (num_envs, 4)).astype(np.float32))  # compile / warm up
+        acts = [rng.uniform(-1, 1, (num_envs, 4)).astype(np.float32) for _ in range(steps)]
+        t = time.perf_counter()
+        for a in acts:
+            env.step(a)
+        out.append(num_envs * steps / (time.perf_counter() - t))
+        env.close()
+    return out[0], out[1]
+
+
+def single_filter_us(task: str, steps: int = 300) -> tuple[float, float]:
+    """(median, p95) microseconds of the single shield's filter call per step."""
+    import tunnel_env  # noqa: F401
+    from tunnel_env.shield import CBFShield
+
+    env = CBFShield(gym.make("TunnelFlight-v0", task=task, **WIND_AT_BOUND))
+    inner = env.core.filter
+    times = []
+
+    def timed(*a, **k):
+        t = time.perf_counter()
+        r = inner(*a, **k)
+        times.append(time.perf_counter() - t)
+        return r
+
+    env.core.filter = timed
+    rng = np.random.default_rng(1)
+    env.reset(seed=0)
+    for k in range(steps + 20):
+        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 4))
+        if term or trunc:
+            env.reset(seed=k)
+    t = np.array(times[20:]) * 1e6  # the first calls compile
+    return float(np.median(t)), float(np.percentile(t, 95))
+
+
+def measure(args) -> dict:
     res = {}
-    for hit, ts in out.items():
-        if ts:
-            res[hit] = (float(np.median(ts)), float(np.percentile(ts, 95)), len(ts))
-    allts = out[False] + out[True]
-    res["all"] = (float(np.median(allts)), float(np.percentile(allts, 95)), len(allts))
+    for task in TASKS:
+        res[task] = {"single_us": single_filter_us(task)}
+        for n in args.num_envs:
+            res[task][str(n)] = vector_rates(task, n, args.steps)
     return res
 
 
-def batch_timing(record: list, batch: int = 16, repeats: int = 3) -> tuple[float, float]:
-    """Median us per ShieldCore.filter call on ``batch`` observations at once (the vector
-    wrapper's use), and that per observation; the record's steps in consecutive chunks."""
-    core = record[0][0]
-    obs = np.array([o for _, o, _ in record])
-    act = np.array([a for _, _, a in record])
-    ts = []
-    for k in range(0, len(record) - batch + 1, batch):
-        o, a = obs[k:k + batch], act[k:k + batch]
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            core.filter(o, a)
-            best = min(best, time.perf_counter() - t0)
-        ts.append(best * 1e6)
-    med = float(np.median(ts))
-    return med, med / batch
+def _in_tree(tree: Path, args) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cmd = [sys.executable, __file__, "--worker", "--steps", str(args.steps), "--num-envs",
+           *map(str, args.num_envs)]
+    out = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def solver_timing(n: int = 2000) -> tuple[float, float]:
-    """Median us per solve: fresh PIQP setup per call vs update of one solver."""
-    import piqp
-
-    rng = np.random.default_rng(0)
-    P = np.asfortranarray(np.diag([2, 2, 2, 2e-3]))
-    lb, ub = np.array([-1, -1, -1, 0.0]), np.array([1, 1, 1, np.inf])
-    fresh, upd = [], []
-    s = piqp.DenseSolver()
-    s.settings.verbose = False
-    G0 = np.asfortranarray(np.c_[rng.normal(size=(1, 3)), [[1.0]]])
-    s.setup(P, np.r_[rng.uniform(-2, 2, 3), 1e3], None, None, G0, np.array([0.5]), np.array([np.inf]), lb, ub)
-    for _ in range(n):
-        G = np.asfortranarray(np.c_[rng.normal(size=(1, 3)), [[1.0]]])
-        c = np.r_[rng.uniform(-2, 2, 3), 1e3]
-        h = np.array([rng.uniform(-1, 1)])
-        t0 = time.perf_counter()
-        f = piqp.DenseSolver()
-        f.settings.verbose = False
-        f.setup(P, c, None, None, G, h, np.array([np.inf]), lb, ub)
-        f.solve()
-        fresh.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        s.update(c=c, G=G, h_l=h)
-        s.solve()
-        upd.append(time.perf_counter() - t0)
-    return float(np.median(fresh) * 1e6), float(np.median(upd) * 1e6)
-
-
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=0, help="seeds per cell (0: 24 for both)")
-    p.add_argument("--steps", type=int, default=0, help="steps per episode (0: 200 Case I, 300 Case III)")
-    args = p.parse_args(argv)
-    print("| task | policy | unshielded: violating episodes | worst | shielded: violating episodes | worst "
-          "| interventions | infeasible steps |")
-    print("|---|---|---|---|---|---|---|---|")
-    records: dict[str, list] = {}
-    for task, seeds, steps, what in (("bounding", 24, 200, "excursion m"), ("proximity", 24, 300, "-clearance m")):
-        seeds = range(args.seeds or seeds)
-        steps = args.steps or steps
-        for policy in ("random", "push", "turning"):
-            free = count_violations(task, policy, False, seeds, steps)
-            rec = records.setdefault(task, [])
-            sh = count_violations(task, policy, True, seeds, steps,
-                                  on_step=lambda env, obs, a, rec=rec: rec.append((env.core, obs, a)))
-            print(f"| {task} | {policy} | {free['bad']}/{free['episodes']} | {free['worst']:.3f} ({what}) | "
-                  f"{sh['bad']}/{sh['episodes']} | {sh['worst']:.3f} | {sh['interventions']}/{sh['steps']} | "
-                  f"{sh['infeasible']}/{sh['steps']} |", flush=True)
-    for task, rec in records.items():
-        for key, (med, p95, count) in filter_timing(rec).items():
-            label = {True: "intervened", False: "passed", "all": "all steps"}[key]
-            print(f"shield cost per step, {task}, {label}: median {med:.1f} us, p95 {p95:.1f} us ({count} steps)")
-        per_call, per_obs = batch_timing(rec)
-        print(f"shield cost, {task}, batches of 16: median {per_call:.1f} us per call, {per_obs:.1f} us per observation")
-    fresh, upd = solver_timing()
-    print(f"PIQP median per solve: fresh setup {fresh:.1f} us, update in place {upd:.1f} us")
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=20, help="vector steps timed per rate")
+    ap.add_argument("--num-envs", type=int, nargs="+", default=[256, 4096])
+    ap.add_argument("--against", metavar="DIR", help="another tree (e.g. git archive of the commit before)")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(measure(args)))
+        return
+    here = Path(__file__).resolve().parents[1]
+    trees = {"this": here} | ({"against": Path(args.against).resolve()} if args.against else {})
+    rounds = {name: [] for name in trees}
+    for r in range(args.rounds):
+        for name, tree in trees.items():
+            rounds[name].append(_in_tree(tree, args))
+        print(f"round {r + 1}/{args.rounds} done", file=sys.stderr, flush=True)
+    for name in trees:
+        print(f"\n## {name} ({trees[name]})")
+        print("| task | single filter median / p95 (us) | " +
+              " | ".join(f"{n} envs: plain / shielded (k steps/s), ratio" for n in args.num_envs) + " |")
+        print("|---|---|" + "---|" * len(args.num_envs))
+        for task in TASKS:
+            med = statistics.median(x[task]["single_us"][0] for x in rounds[name])
+            p95 = statistics.median(x[task]["single_us"][1] for x in rounds[name])
+            cells = []
+            for n in args.num_envs:
+                plain = [x[task][str(n)][0] for x in rounds[name]]
+                shield = [x[task][str(n)][1] for x in rounds[name]]
+                ratio = statistics.median(s / p for s, p in zip(shield, plain, strict=True))
+                cells.append(f"{statistics.median(plain) / 1e3:.0f} / {statistics.median(shield) / 1e3:.1f}, "
+                             f"{ratio:.3f}")
+            print(f"| {task} | {med:.1f} / {p95:.1f} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -49,7 +49,8 @@ _M_SPUSHH, _M_SPUSHV, _M_SDH, _M_SDV, _M_SMARG = (M["sphere_push_h"], M["sphere_
                                                  M["sphere_d_v"], M["sphere_margin"])
 _M_CG, _M_CC, _M_CW, _M_TILT = (M["min_clear_ground"], M["min_clear_ceiling"], M["min_clear_wall"],
                                 M["tilt_max_rad"])
-_M_YAWR, _M_HOLDYAW, _M_RES = M["yaw_rate_max"], M["hold_yaw"], M["reserve_m"]
+_M_YAWR, _M_HOLDYAW, _M_RES, _M_SINSIDE = (M["yaw_rate_max"], M["hold_yaw"], M["reserve_m"],
+                                           M["sphere_inside_limits"])
 
 # Observation fields the kernel reads, packed by obs_index (ObsLayout names).
 OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "clearance_m",
@@ -309,17 +310,19 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
     +inf without a sphere."""
     if st[_SPHERE] == 0.0:
         return np.inf
+    d, brake, dt = mv[_M_SDV], mv[_M_SPUSHV] - mv[_M_SDV], mv[_M_DT]
+    lag, verr = mv[_M_LAGZ], mv[_M_VERRZ]
+    ez = max(_extent(st[_ZS], st[_ZV], uz + d, brake, dt, lag * d, verr),
+             _extent(-st[_ZS], -st[_ZV], -uz + d, brake, dt, lag * d, verr), 0.0)
+    left = st[_RKEEP] ** 2 - ez * ez
+    if left < 0.0:  # the vertical alone misses (cheap, so first)
+        return left
     push = mv[_M_SPUSHH] / math.sqrt(2.0)
     _horizontal_extents(st[_EX], st[_EVX], st[_EY], st[_EVY], ux, uy, uz, push, push,
                         mv[_M_DE], mv[_M_SDH], st, mv, cs, buf)
     ex = max(buf[0], buf[1], 0.0)
     ey = max(buf[2], buf[3], 0.0)
-    d, brake, dt = mv[_M_SDV], mv[_M_SPUSHV] - mv[_M_SDV], mv[_M_DT]
-    lag, verr = mv[_M_LAGZ], mv[_M_VERRZ]
-    ez = max(_extent(st[_ZS], st[_ZV], uz + d, brake, dt, lag * d, verr),
-             _extent(-st[_ZS], -st[_ZV], -uz + d, brake, dt, lag * d, verr), 0.0)
-    r = st[_RKEEP]
-    return r * r - ex * ex - ey * ey - ez * ez
+    return left - ex * ex - ey * ey
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -429,8 +432,11 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
                     break
             ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
             moved = True
+    # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
+    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and certified and \
+        _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0
     # Vertical: full push, the sign with the larger margin.
-    m_z = _margin_z(uz, st, mv)
+    m_z = np.inf if covered else _margin_z(uz, st, mv)
     if m_z < res:
         nz = lz if _margin_z(lz, st, mv) >= _margin_z(-lz, st, mv) else -lz
         for need in (res, 0.0):
@@ -448,7 +454,7 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
         moved = True
     # Horizontal: the walls, with the whole horizontal push (x released); the sign with
     # the larger margin.
-    m_xy = _margin_xy(ux, uy, uz, st, mv, cs, buf)
+    m_xy = np.inf if covered else _margin_xy(ux, uy, uz, st, mv, cs, buf)
     if m_xy < res:
         pw = mv[_M_BW] + mv[_M_DW]
         nx, ny = 0.0, pw
@@ -471,7 +477,9 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
         ux, uy = (1 - lam) * ux + lam * nx, (1 - lam) * uy + lam * ny
         moved = True
     # The final action against every condition (a later stage may move an earlier one's).
-    if moved:  # the final action against every condition (a later stage may move an earlier one's)
+    if covered:  # the sphere stage's action, certified there
+        certified = inside
+    elif moved:  # the final action against every condition (a later stage may move an earlier one's)
         certified = (certified and inside and _margin_z(uz, st, mv) >= 0.0
                      and (radius <= 0.0 or _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0)
                      and _margin_xy(ux, uy, uz, st, mv, cs, buf) >= 0.0)

@@ -96,6 +96,7 @@ MODEL_FIELDS = (
     # real-state checks
     "min_clear_ground", "min_clear_ceiling", "min_clear_wall", "tilt_max_rad",
     "yaw_rate_max", "hold_yaw", "reserve_m",
+    "sphere_inside_limits",  # 1: the Case I sphere lies inside the surfaces' limits on the centre
 )
 M = {name: i for i, name in enumerate(MODEL_FIELDS)}
 
@@ -188,6 +189,10 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
     d_h = bp.disturbance_along(config, "lateral")
     vals.update(sphere_push_h=push_h, sphere_push_v=config.accel_limit_z_mps2, sphere_d_h=d_h,
                 sphere_d_v=d_v, sphere_margin=mg)
+    if config.task == "bounding":
+        zc, yc, r = config.tunnel_height_m / 2, config.tunnel_width_m / 2, config.sphere_radius_m
+        vals["sphere_inside_limits"] = float(vals["y_lo"] <= yc - r and yc + r <= vals["y_hi"]
+                                             and vals["z_lo"] <= zc - r and zc + r <= vals["z_hi"])
     for k, v in vals.items():
         m[M[k]] = v
     if vals["brake_end"] <= 0 or vals["brake_wall"] <= 0:
