@@ -3,7 +3,7 @@ PPO on TunnelFlight-v0 against Pendulum-v1, and the shield's cost per step.
 
     python bench/train_throughput.py                        # paths + shield-vs-zero-cost
     python bench/train_throughput.py --rounds 7 --chunk 16384 --task proximity
-    python bench/train_throughput.py --pendulum --steps 8192 --repeats 5 --shield-cost
+    python bench/train_throughput.py --pendulum --steps 8192 --repeats 5
 
 Default part (``--rounds``): PPO models built once (VecNormalize, warmed up one rollout),
 then ``--rounds`` rounds in which each model learns ``--chunk`` more env steps, the
@@ -35,11 +35,7 @@ same with less noise from a shared machine: four models built once (each env on 
 env), then N rounds of 2048-step ``learn`` chunks, the four interleaved in each round;
 reported: CPU us per env-step (median, minimum) and the paired per-round saving.
 
-``--shield-cost`` (Part 2): the CBF shield's cost per step, timed on observations recorded from a rollout
-of a random policy (shielded, so the states are those the shield really meets, wind at
-its bound): ``ShieldCore.filter`` alone, over all steps and split into steps where it
-intervenes (QP solved) and where it does not, and the batched filter over ``--batch``
-sub-envs at once (per env-step). Minimum and median over 5 passes. Target: <= 100 us.
+The shield's own cost per step is measured by ``bench/shield_step.py``.
 """
 
 from __future__ import annotations
@@ -248,56 +244,6 @@ def ab_rounds(rounds: int, task: str, chunk: int = 2048) -> None:
         print(f"{e}: median paired saving of the training vec env {saved:.1f} us/env-step ({rounds} rounds)")
 
 
-def record_obs(task: str, n_steps: int, seed: int, wind_std: float):
-    """Observations and actions a random policy meets behind the shield."""
-    import gymnasium as gym
-
-    import tunnel_env  # noqa: F401
-    from tunnel_env.shield import CBFShield
-
-    env = CBFShield(gym.make("TunnelFlight-v0", task=task, wind_std_mps2=wind_std))
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    obs_list, act_list = [], []
-    while len(obs_list) < n_steps:
-        a = env.action_space.sample()
-        obs_list.append(obs)
-        act_list.append(a)
-        obs, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            obs, _ = env.reset()
-    return env.core, np.array(obs_list), np.array(act_list)
-
-
-def shield_cost(task: str, n_steps: int, seed: int, wind_std: float, batch: int, repeats: int = 5) -> dict:
-    """Mean microseconds per step of ``ShieldCore.filter`` on recorded states.
-
-    Each figure is timed over whole passes through the recorded steps, ``repeats``
-    times; reported are the minimum over passes (the cost without interference from
-    other processes on this shared machine, as ``timeit`` recommends) and the median.
-    """
-    core, obs_arr, act_arr = record_obs(task, n_steps, seed, wind_std)
-    hit = np.array([bool(core.filter(o[None], a[None])[1][0]) for o, a in zip(obs_arr, act_arr, strict=True)])
-
-    def per_step(obs, act, size):
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for k in range(0, len(obs) - size + 1, size):
-                core.filter(obs[k:k + size], act[k:k + size])
-            times.append((time.perf_counter() - t0) / (len(obs) // size * size) * 1e6)
-        return min(times), statistics.median(times)
-
-    out = {"task": task, "steps": len(hit), "intervention_fraction": float(hit.mean())}
-    for name, mask in (("all", np.ones_like(hit)), ("intervening", hit), ("not_intervening", ~hit)):
-        if mask.any():
-            lo, med = per_step(obs_arr[mask], act_arr[mask], 1)
-            out[f"single_{name}_us_min"], out[f"single_{name}_us_median"] = lo, med
-    lo, med = per_step(obs_arr, act_arr, batch)
-    out[f"batched{batch}_all_us_per_env_step_min"], out[f"batched{batch}_all_us_per_env_step_median"] = lo, med
-    return out
-
-
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rounds", type=int, default=5, help="interleaved rounds of the default part (0: skip)")
@@ -305,12 +251,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--new-batch-size", type=int, default=None,
                    help="minibatch size of the 'new' models (default: TrainConfig's)")
     p.add_argument("--pendulum", action="store_true", help="also Part 1: Pendulum-v1 against TunnelFlight-v0")
-    p.add_argument("--shield-cost", action="store_true", help="also Part 2: the shield's cost per step")
     p.add_argument("--steps", type=int, default=8192, help="Part 1: PPO env steps timed per repeat")
     p.add_argument("--repeats", type=int, default=3, help="alternating repeats (median reported)")
     p.add_argument("--task", default="bounding", help="TunnelFlight task for the PPO part")
-    p.add_argument("--shield-steps", type=int, default=3000, help="recorded steps for the shield timing")
-    p.add_argument("--batch", type=int, default=8, help="sub-envs per batched shield call")
     p.add_argument("--skip-ppo", action="store_true", help="Part 1 without its PPO timing")
     p.add_argument("--also-plain-dummy", action="store_true",
                    help="also time both envs on SB3's plain DummyVecEnv (the pre-change pipeline)")
@@ -346,10 +289,6 @@ def main(argv: list[str] | None = None) -> None:
                       f"{med['TunnelFlight-v0'] / med['Pendulum-v1']:.3f}, median of paired ratios "
                       f"{statistics.median(ratios):.3f} (target >= 0.8)")
 
-    for task in ("bounding", "proximity") if args.shield_cost else ():
-        res = shield_cost(task, args.shield_steps, 0, 50.0, args.batch)
-        print("shield cost per step:", ", ".join(
-            f"{k}={v:.2f}" if isinstance(v, float) else f"{k}={v}" for k, v in res.items()))
 
 
 if __name__ == "__main__":

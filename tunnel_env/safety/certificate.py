@@ -39,9 +39,8 @@ _M_KANG, _M_AANG, _M_RLIM, _M_KRATE, _M_TACC, _M_TMOT = (
 _M_ARM, _M_TMAX, _M_MASS, _M_IXY = M["mix_arm_m"], M["rotor_max_n"], M["mass_kg"], M["inertia_xy"]
 _M_LAGZ = M["lag_z_s"]
 _M_VERRH, _M_VERRZ = M["model_err_xy_mps"], M["model_err_z_mps"]
-_M_XLO, _M_XHI, _M_YLO, _M_YHI, _M_ZLO, _M_ZHI = (M["x_lo"], M["x_hi"], M["y_lo"], M["y_hi"], M["z_lo"],
-                                                 M["z_hi"])
-_M_DE, _M_BE = M["d_end"], M["brake_end"]
+_M_YLO, _M_YHI, _M_ZLO, _M_ZHI = M["y_lo"], M["y_hi"], M["z_lo"], M["z_hi"]
+_M_DA = M["d_along"]
 _M_DW, _M_BW, _M_DG, _M_BG, _M_DC, _M_BC = (M["d_wall"], M["brake_wall"], M["d_ground"],
                                            M["brake_ground"], M["d_ceiling"], M["brake_ceiling"])
 _M_SUC = M["suction_ceiling"]
@@ -319,7 +318,7 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
         return left
     push = mv[_M_SPUSHH] / math.sqrt(2.0)
     _horizontal_extents(st[_EX], st[_EVX], st[_EY], st[_EVY], ux, uy, uz, push, push,
-                        mv[_M_DE], mv[_M_SDH], st, mv, cs, buf)
+                        mv[_M_DA], mv[_M_SDH], st, mv, cs, buf)
     ex = max(buf[0], buf[1], 0.0)
     ey = max(buf[2], buf[3], 0.0)
     return left - ex * ex - ey * ey
@@ -462,6 +461,17 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
         m = _margin_xy(0.0, -pw, uz, st, mv, cs, buf)
         if m > best:
             ny, best = -pw, m
+        if best < 0.0:
+            # The collective scales the tilt's acceleration: another vertical command that
+            # the surfaces above and below still certify may let the walls' backup through.
+            for k in range(9):
+                cz = lz * (k / 4.0 - 1.0)
+                if _margin_z(cz, st, mv) < 0.0:
+                    continue
+                for sgn in (-1.0, 1.0):
+                    m = _margin_xy(0.0, sgn * pw, cz, st, mv, cs, buf)
+                    if m > best:
+                        ny, best, uz = sgn * pw, m, cz
         for need in (res, 0.0):
             lam = 1.0
             if best >= need:

@@ -50,7 +50,7 @@ class ShieldParams:
     reserve_m: float = 0.03
     tilt_margin_rad: float = 0.05
     yaw_rate_max_radps: float = 0.2
-    hold_yaw_rad: float = math.pi
+    hold_yaw_rad: float = 0.2
 
     _RANGES = {
         "lag_z_s": (0.0, 1.0, True),
@@ -87,9 +87,9 @@ MODEL_FIELDS = (
     "mix_arm_m", "rotor_max_n", "mass_kg", "inertia_xy",
     "lag_z_s", "model_err_xy_mps", "model_err_z_mps",
     # limits on the centre position (m): walls (y) and ground/ceiling (z)
-    "x_lo", "x_hi", "y_lo", "y_hi", "z_lo", "z_hi",
+    "y_lo", "y_hi", "z_lo", "z_hi",
     # disturbance toward each side (m/s^2) and the net braking away from it
-    "d_end", "brake_end", "d_wall", "brake_wall", "d_ground", "brake_ground", "d_ceiling", "brake_ceiling",
+    "d_along", "d_wall", "brake_wall", "d_ground", "brake_ground", "d_ceiling", "brake_ceiling",
     "suction_ceiling",  # extra thrust fraction at the ceiling's limit: push up eps (g + u_z)
     # Case I sphere: horizontal and vertical backup push, disturbance along each, radius kept
     "sphere_push_h", "sphere_push_v", "sphere_d_h", "sphere_d_v", "sphere_margin",
@@ -152,14 +152,13 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "inertia_xy": config.inertia_kgm2[0],
         "lag_z_s": params.lag_z_s,
         "model_err_xy_mps": params.model_err_xy_mps, "model_err_z_mps": params.model_err_z_mps,
-        "x_lo": el + mg, "x_hi": config.tunnel_length_m - el - mg,
         "y_lo": ds[idx["wall_left"]] + el + mg,
         "y_hi": config.tunnel_width_m - ds[idx["wall_right"]] - el - mg,
         "z_lo": ds[idx["ground"]] + ev + mg,
         "z_hi": config.tunnel_height_m - ds[idx["ceiling"]] - ev - mg,
         # The walls' backup gets the horizontal push delivered at any vertical command; along
         # the tunnel (open ends, not a surface) only the wind acts.
-        "d_end": config.wind_max_mps2 * config.wind, "brake_end": push_h - config.wind_max_mps2 * config.wind,
+        "d_along": config.wind_max_mps2 * config.wind,
         "d_wall": bp.disturbance_along(config, "lateral"),
         "brake_wall": push_h - bp.disturbance_along(config, "lateral"),
         "d_ground": bp.disturbance_along(config, "vertical"), "brake_ground": brake[idx["ground"]],
@@ -195,9 +194,9 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
                                              and vals["z_lo"] <= zc - r and zc + r <= vals["z_hi"])
     for k, v in vals.items():
         m[M[k]] = v
-    if vals["brake_end"] <= 0 or vals["brake_wall"] <= 0:
-        raise ValueError(f"no horizontal braking left after the disturbance: along the tunnel "
-                         f"{vals['brake_end']:.3f}, across {vals['brake_wall']:.3f} m/s^2")
+    if vals["brake_wall"] <= 0:
+        raise ValueError(f"no braking left toward the walls after the disturbance: "
+                         f"{vals['brake_wall']:.3f} m/s^2")
     if vals["y_lo"] >= vals["y_hi"] or vals["z_lo"] >= vals["z_hi"]:
         raise ValueError(
             "the tunnel leaves no room for the shield's envelope: centre limits "
