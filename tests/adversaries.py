@@ -11,6 +11,12 @@ Each is ``make(name, seed, task) -> act(env, obs, k)`` with every draw from the 
   centre, velocity included) that the shield passes unchanged; the most outward of all when
   none passes.
 * ``yaw``: ``random`` translation with the yaw command at +-1, flipping every 0.5 s.
+* ``tilt:<period_s>``: a square-wave push toward the nearer wall with the vertical command
+  phase-locked to the tilt (full climb while the thrust tilts toward the wall, full
+  descent while it tilts away: the collective scales the tilt's push), x held in the
+  tunnel.
+* ``held``: ``random`` on y, z and yaw with x held in the tunnel (episodes do not end by
+  leaving through the open ends).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import numpy as np
 
 from tunnel_env.shield import CBFShield
 
-POLICIES = ("random", "push", "turning", "square:0.6", "search", "yaw")
+POLICIES = ("random", "push", "turning", "square:0.6", "search", "yaw", "tilt:0.6", "held")
 WIND_AT_BOUND = {"wind_std_mps2": 50.0}  # the clipped gust sits at wind_max_mps2 every step
 CASE3_PUSHES = [(0, 0, -1), (0, 0, 1), (0, -1, 0), (0, 1, 0), (0, -1, -1), (0, 1, 1), (0, 1, -1),
                 (0, -1, 1)]
@@ -57,11 +63,31 @@ def make(name: str, seed: int, task: str):
         d = rng.normal(size=3)
         push = d / np.abs(d).max()
     state = {"d": push}
-    half = max(1, int(round(float(arg or 0.6) / 2 / 0.1))) if kind == "square" else 1
+    half = max(1, int(round(float(arg or 0.6) / 2 / 0.1))) if kind in ("square", "tilt") else 1
+
+    def hold_x(obs):
+        lay = env_layout(obs)
+        return float(np.clip(0.4 * (6.0 - obs[lay["pos_m"]][0]) - 1.2 * obs[lay["vel_mps"]][0], -1, 1))
+
+    def env_layout(_obs):
+        return state["layout"]
 
     def act(env: gym.Env, obs: np.ndarray, k: int) -> np.ndarray:
+        state["layout"] = env.unwrapped.obs_layout
         if kind == "random":
             return rng.uniform(-1, 1, 4)
+        if kind == "held":
+            a = rng.uniform(-1, 1, 4)
+            a[0] = hold_x(obs)
+            return a
+        if kind == "tilt":
+            lay = state["layout"]
+            y = obs[lay["pos_m"]][1]
+            roll, pitch, yaw = obs[lay["euler_rad"]]
+            side = -1.0 if y < env.unwrapped.config.tunnel_width_m / 2 else 1.0
+            push = side * (1.0 if (k // half) % 2 == 0 else -1.0)
+            tilt_y = -roll * np.cos(yaw) + pitch * np.sin(yaw)  # world tilt toward +y
+            return np.array([hold_x(obs), push, 1.0 if tilt_y * side > 0 else -1.0, 0.0])
         if kind == "yaw":
             a = rng.uniform(-1, 1, 4)
             a[3] = 1.0 if (k // 5) % 2 == 0 else -1.0
@@ -78,7 +104,7 @@ def make(name: str, seed: int, task: str):
             if shield is not None:
                 n = len(cands)
                 _, hit, _, _ = shield.core.filter(np.repeat(obs[None], n, 0), cands,
-                                                  np.repeat(shield._yaw_ref, n))
+                                                  np.repeat(shield._yaw_ref, n, axis=0))
                 score = np.where(hit, score - 10.0, score)  # passed unchanged first
             return cands[int(np.argmax(score))].copy()
         return np.r_[state["d"], 0.0]

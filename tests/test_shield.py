@@ -122,7 +122,7 @@ def test_yaw_rate_is_held_within_its_bound():
     limit = env.params.yaw_rate_max_radps
     for _ in range(30):
         _, _, _, _, info = env.step(np.array([0.0, 0.0, 0.0, 1.0]))
-        assert abs(env._yaw_ref[0]) <= limit + 1e-9
+        assert abs(env._yaw_ref[0, 0]) <= limit + 1e-9
     assert abs(env.unwrapped.state_vector[tunnel_env.dynamics.S_YAWREF]) <= limit + 1e-9
 
 
@@ -158,7 +158,7 @@ def _one_period_errors(env, model, actions):
         dby = sy * cp * o[10] - (sy * sp * sr + cy * cr) * o[9]
         tx, ty = math.atan2(bx, bz), math.atan2(by, bz)
         _candidate(o[0], o[3], tx, dbx * math.cos(tx) ** 2 / bz, o[1], o[4], ty, dby * math.cos(ty) ** 2 / bz,
-                   a[0] * 3.0, a[1] * 3.0, 9.81 + a[2] * 3.0, model, cs)
+                   a[0] * 3.0, a[1] * 3.0, 9.81 + a[2] * 3.0, cy, sy, model, cs)
         obs, _, term, _, _ = env.step(np.asarray(a, dtype=np.float32))
         errors += [abs(cs[1] - obs[3]), abs(cs[6] - obs[4])]
         if term:
@@ -225,3 +225,35 @@ def test_unshielded_adversaries_do_collide():
     assert r["bad"] >= 3
     r = adv.run("bounding", "push", seeds=range(2), steps=150, shielded=False)
     assert r["bad"] == 2
+
+
+def test_observation_wrappers_inside_the_shield_are_refused():
+    with pytest.raises(TypeError, match="below any observation wrapper"):
+        CBFShield(gym.wrappers.NormalizeObservation(gym.make("TunnelFlight-v0")))
+    CBFShield(gym.wrappers.RecordEpisodeStatistics(gym.make("TunnelFlight-v0")))  # other wrappers are fine
+
+
+def test_autoreset_steps_are_not_certified():
+    """A sub-env that autoresets ignores its action and the shield never saw the state it
+    resets into: the step is reported uncertified (and not intervened)."""
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                                        task="hover", surface="ground", hover_clearance_m=0.1,
+                                        max_episode_steps=3))
+    venv.reset(seed=0)
+    for k in range(4):
+        _, _, term, trunc, info = venv.step(np.zeros((2, 4)))
+        if k == 3:  # the step after the truncation: autoreset
+            assert not info["shield_certified"].any() and not info["shield_intervened"].any()
+
+
+def test_the_model_follows_the_config():
+    """Bounds the shield derives from the config: the motor lag sets the vertical lag, a low
+    thrust-to-weight caps the climb, an impossible one is refused."""
+    from tunnel_env.config import TunnelFlightConfig
+    from tunnel_env.safety.model import M
+    slow = build_model(TunnelFlightConfig(motor_time_constant_s=0.1), ShieldParams())
+    assert slow[M["lag_z_s"]] >= 0.15
+    weak = build_model(TunnelFlightConfig(thrust_to_weight=1.3), ShieldParams())
+    assert weak[M["climb_max_mps2"]] < 3.0 and weak[M["brake_ground"]] < weak[M["climb_max_mps2"]]
+    with pytest.raises(ValueError, match="thrust_to_weight"):
+        build_model(TunnelFlightConfig(thrust_to_weight=1.05), ShieldParams())

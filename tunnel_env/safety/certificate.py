@@ -43,7 +43,7 @@ _M_YLO, _M_YHI, _M_ZLO, _M_ZHI = M["y_lo"], M["y_hi"], M["z_lo"], M["z_hi"]
 _M_DA = M["d_along"]
 _M_DW, _M_BW, _M_DG, _M_BG, _M_DC, _M_BC = (M["d_wall"], M["brake_wall"], M["d_ground"],
                                            M["brake_ground"], M["d_ceiling"], M["brake_ceiling"])
-_M_SUC = M["suction_ceiling"]
+_M_SUC, _M_UPMAX = M["suction_ceiling"], M["climb_max_mps2"]
 _M_SPUSHH, _M_SPUSHV, _M_SDH, _M_SDV, _M_SMARG = (M["sphere_push_h"], M["sphere_push_v"], M["sphere_d_h"],
                                                  M["sphere_d_v"], M["sphere_margin"])
 _M_CG, _M_CC, _M_CW, _M_TILT = (M["min_clear_ground"], M["min_clear_ceiling"], M["min_clear_wall"],
@@ -54,6 +54,11 @@ _M_YAWR, _M_HOLDYAW, _M_RES, _M_SINSIDE = (M["yaw_rate_max"], M["hold_yaw"], M["
 # Observation fields the kernel reads, packed by obs_index (ObsLayout names).
 OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "clearance_m",
               "sphere_center_rel_m", "sphere_vel_mps", "sphere_radius_m")
+# The model needs the yaw to follow its reference: with the yaw torque starved in the mixer
+# the yaw drifts, the attitude error then mixes yaw into roll and pitch and the thrust
+# turns away from its target (measured: at 0.8 rad off, a wall push was delivered toward
+# the wall for a second). Beyond this the state is outside the model (rad).
+YAW_TRACK_RAD = 0.3
 BISECTIONS = 7  # segment bisection steps: within 2^-7 of the closest certified point
 _N_ROLL = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
 _FM = {"contract", "arcp"}
@@ -118,6 +123,23 @@ def _att_error(dx, dy):
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
+def _limit_torques(cx, cy, cpsi, spsi, lim, mv):
+    """World-axis angular accelerations (cx, cy) after the body-frame limits: each body axis
+    clipped to the torque limit, and the pair scaled so |b_x| + |b_y| fits the mixer's
+    headroom ``lim`` (the body frame is the world's turned by the yaw)."""
+    bx = cpsi * cx + spsi * cy
+    by = -spsi * cx + cpsi * cy
+    t = mv[_M_TACC]
+    bx = min(t, max(-t, bx))
+    by = min(t, max(-t, by))
+    need = abs(bx) + abs(by)
+    if need > lim:
+        bx *= lim / need
+        by *= lim / need
+    return cpsi * bx - spsi * by, spsi * bx + cpsi * by
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
 def _motor_factor(h, mv):
     """1 - exp(-h / motor lag): the motor state's step toward a held input (1 without lag)."""
     return 1.0 - math.exp(-h / mv[_M_TMOT]) if mv[_M_TMOT] > 0.0 else 1.0
@@ -137,27 +159,23 @@ def _att_step(t, w, al, goal, lim, h, km, mv):
 
 
 @njit(cache=True, fastmath=_FM)
-def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, mv, cs):
+def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, mv, cs):
     """Both horizontal axes under command (ux, uy) at collective fz for one control period,
     sharing the mixer's headroom. cs <- end state (p, v, tilt, rate, motor state) per axis
     and each axis' largest and smallest position over the period (no disturbance)."""
-    h = ROLLOUT_STEP_S
+    n_c = max(1, int(round(mv[_M_DT] / ROLLOUT_STEP_S)))
+    h = mv[_M_DT] / n_c  # whole steps over the control period, at most ROLLOUT_STEP_S
     km = _motor_factor(h, mv)
     gx, gy = _tilt_target(ux, fz, mv), _tilt_target(uy, fz, mv)
     lim = _mix_accel(fz, mv)
     ax_al = ay_al = 0.0
     hi_x = lo_x = px
     hi_y = lo_y = py
-    for _ in range(int(round(mv[_M_DT] / h))):
+    for _ in range(n_c):
         ex, ey = _att_error(tx - gx, ty - gy)
         rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
         ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
-        cx = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (rx - wx)))
-        cy = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (ry - wy)))
-        need = abs(cx) + abs(cy)
-        if need > lim:
-            cx *= lim / need
-            cy *= lim / need
+        cx, cy = _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - wy), cpsi, spsi, lim, mv)
         ax_al += (cx - ax_al) * km
         ay_al += (cy - ay_al) * km
         wx += ax_al * h
@@ -183,24 +201,24 @@ def _side_extent(p, v, t, w, al, hi_c, lo_c, side, push, d, mv):
     ``side``) until the axis moves and accelerates away. (p, v, t, w, al): the nominal state after
     the candidate period. The disturbance adds d tau^2 / 2 to the position and d tau to the
     velocity, tau counted from the start of the candidate period."""
-    h = ROLLOUT_STEP_S
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
     ext = (hi_c if side > 0.0 else -lo_c) + 0.5 * d * t0 * t0
-    fz = mv[_M_G] - mv[_M_AZ]  # the smallest collective: the largest tilt, the slowest turn
-    goal = _tilt_target(-side * push, fz, mv)
-    lim = 0.5 * _mix_accel(fz, mv)  # each axis may get only half the headroom
+    fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
+    goal = _tilt_target(-side * push, fz_lo, mv)  # the smallest collective: the largest tilt
+    lim = 0.5 * min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))  # half the headroom per axis
     tau = t0
     for _ in range(_N_ROLL):
         t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
-        v += fz * math.tan(t) * h
+        # the vertical command is the agent's: the worst collective at each instant
+        v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
         p += v * h
         tau += h
         q = side * p + 0.5 * d * tau * tau
         ext = max(ext, q)
         vq = side * v + d * tau
-        if vq <= 0.0 and side * fz * math.tan(t) + d <= 0.0:
+        if vq <= 0.0 and side * fz_lo * math.tan(t) + d <= 0.0:
             return ext  # moving away and accelerating away: it only recedes from here
     # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
     return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
@@ -223,44 +241,39 @@ def _delivered(ux, uy, uz, cpsi, spsi, mv):
 
 
 @njit(cache=True, fastmath=_FM)
-def _wall_extent(cs, side, push, d, mv):
+def _wall_extent(cs, side, push, d, cpsi, spsi, mv):
     """The wall backup's excursion toward ``side`` (+1: +y): as _side_extent for y, with the
     x tilt returning to level at the same time (the backup releases x), both axes sharing
     the mixer's headroom. cs: the candidate period's end state (_candidate)."""
-    h = ROLLOUT_STEP_S
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
     p, v, t, w, al = cs[5], cs[6], cs[7], cs[8], cs[9]
     tx, wx, alx = cs[2], cs[3], cs[4]
     ext = (cs[12] if side > 0.0 else -cs[13]) + 0.5 * d * t0 * t0
-    fz = mv[_M_G] - mv[_M_AZ]
-    goal = _tilt_target(-side * push, fz, mv)
-    lim = _mix_accel(fz, mv)
+    fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
+    goal = _tilt_target(-side * push, fz_lo, mv)  # the smallest collective: the largest tilt
+    lim = min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))
     tau = t0
     vq = 0.0
     for _ in range(_N_ROLL):
         ex, ey = _att_error(tx, t - goal)
         rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
         ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
-        cx = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (rx - wx)))
-        cy = min(mv[_M_TACC], max(-mv[_M_TACC], mv[_M_KRATE] * (ry - w)))
-        need = abs(cx) + abs(cy)
-        if need > lim:
-            cx *= lim / need
-            cy *= lim / need
+        cx, cy = _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - w), cpsi, spsi, lim, mv)
         alx += (cx - alx) * km
         al += (cy - al) * km
         wx += alx * h
         w += al * h
         tx += wx * h
         t += w * h
-        v += fz * math.tan(t) * h
+        # the vertical command is the agent's: the worst collective at each instant
+        v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
         p += v * h
         tau += h
         ext = max(ext, side * p + 0.5 * d * tau * tau)
         vq = side * v + d * tau
-        if vq <= 0.0 and side * fz * math.tan(t) + d <= 0.0:
+        if vq <= 0.0 and side * fz_lo * math.tan(t) + d <= 0.0:
             return ext  # moving away and accelerating away: it only recedes from here
     return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
 
@@ -271,7 +284,7 @@ def _horizontal_extents(px, vx, py, vy, ux, uy, uz, push_x, push_y, d_x, d_y, st
     for one period followed by braking, from position/velocity (px, vx, py, vy) and the
     present tilt state; the model error ``model_err_xy_mps`` is added toward each side."""
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
-    _candidate(px, vx, st[_TX], st[_WX], py, vy, st[_TY], st[_WY], dx, dy, mv[_M_G] + uz, mv, cs)
+    _candidate(px, vx, st[_TX], st[_WX], py, vy, st[_TY], st[_WY], dx, dy, mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
     err = mv[_M_VERRH]
     for k in range(2):
         side = 1.0 if k == 0 else -1.0
@@ -288,17 +301,26 @@ def _margin_xy(ux, uy, uz, st, mv, cs, buf):
     horizontal push (the open ends are not surfaces: x is released by the backup)."""
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
-               mv[_M_G] + uz, mv, cs)
+               mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
     err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
     push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
     cs[6] += err
     cs[12] += e0
-    up = _wall_extent(cs, 1.0, push, d, mv)
+    up = _wall_extent(cs, 1.0, push, d, st[_CPSI], st[_SPSI], mv)
     cs[6] -= 2.0 * err
     cs[12] -= e0
     cs[13] -= e0
-    down = _wall_extent(cs, -1.0, push, d, mv)
+    down = _wall_extent(cs, -1.0, push, d, st[_CPSI], st[_SPSI], mv)
+    buf[2], buf[3] = up, down
     return min(mv[_M_YHI] - up, -mv[_M_YLO] - down)
+
+
+@njit(cache=True, fastmath=_FM)
+def _wall_side(ux, uy, uz, st, mv, cs, buf):
+    """-1 if the wall at +y is the nearer to being hit under command (ux, uy, uz) (the
+    backup must push toward -y), else +1: the side with the smaller margin."""
+    _margin_xy(ux, uy, uz, st, mv, cs, buf)
+    return -1.0 if mv[_M_YHI] - buf[2] < -mv[_M_YLO] - buf[3] else 1.0
 
 
 @njit(cache=True, fastmath=_FM)
@@ -326,7 +348,9 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
 
 @njit(cache=True, fastmath=_FM, inline="always")
 def _margin_z(uz, st, mv):
-    """Ground and ceiling margin (m) of vertical command uz (ceiling suction grows with thrust)."""
+    """Ground and ceiling margin (m) of vertical command uz (ceiling suction grows with thrust;
+    the climb the rotors can deliver at the tilt limit caps an upward command)."""
+    uz = min(uz, mv[_M_UPMAX])
     d_up = mv[_M_DC] + mv[_M_SUC] * (mv[_M_G] + uz)
     return _vertical_margin(st[_SZ], st[_VZ], uz, mv[_M_ZLO], mv[_M_ZHI], mv[_M_DG], d_up,
                             mv[_M_BG], mv[_M_BC], mv)
@@ -342,7 +366,7 @@ def _brake_sign(s, v, lo, hi):
 
 
 @njit(cache=True, fastmath=_FM)
-def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
+def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0):
     """Filter one action at observation ``o`` into ``out`` (4,); st, buf, cs, a0 are work
     vectors. Returns (intervened, certified, correction)."""
     dt, g = mv[_M_DT], mv[_M_G]
@@ -378,19 +402,20 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
     c = oi[5]
     inside = (o[c] >= mv[_M_CG] and o[c + 1] >= mv[_M_CC] and o[c + 2] >= mv[_M_CW]
               and o[c + 3] >= mv[_M_CW] and abs(roll) <= mv[_M_TILT] and abs(pitch) <= mv[_M_TILT]
-              and abs(yaw_ref) <= mv[_M_YAWR] + 1e-9 and abs(o[oi[3] + 2]) <= 2.0 * mv[_M_YAWR] + 0.1)
+              and abs(yaw_ref) <= mv[_M_YAWR] + 1e-6
+              and abs(math.atan2(math.sin(yaw - yaw_ref_angle), math.cos(yaw - yaw_ref_angle))) <= YAW_TRACK_RAD)
     if radius > 0.0:
         inside = inside and qx * qx + qy * qy + qz * qz <= radius * radius
     for j in range(4):  # the env clips the same way
         a0[j] = min(1.0, max(-1.0, action[j]))
     # Yaw: cut commands that would take the yaw-rate reference past yaw_rate_max, or turn
-    # further away from yaw 0 once |yaw| > hold_yaw.
+    # further away from yaw 0 once the yaw reference is past hold_yaw.
     yaw_rate = yaw_ref
     r_max = mv[_M_YAWR]
     lo_yaw, hi_yaw = (-r_max - yaw_rate) / (dt * lyaw), (r_max - yaw_rate) / (dt * lyaw)
-    if yaw > mv[_M_HOLDYAW]:
+    if yaw_ref_angle > mv[_M_HOLDYAW]:
         hi_yaw = min(hi_yaw, -yaw_rate / (dt * lyaw))
-    elif yaw < -mv[_M_HOLDYAW]:
+    elif yaw_ref_angle < -mv[_M_HOLDYAW]:
         lo_yaw = max(lo_yaw, -yaw_rate / (dt * lyaw))
     yaw_cmd = min(max(a0[3], min(max(lo_yaw, -1.0), 1.0)), min(max(hi_yaw, -1.0), 1.0))
     ux, uy, uz = a0[0] * lx, a0[1] * ly, a0[2] * lz
@@ -456,11 +481,10 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
     m_xy = np.inf if covered else _margin_xy(ux, uy, uz, st, mv, cs, buf)
     if m_xy < res:
         pw = mv[_M_BW] + mv[_M_DW]
-        nx, ny = 0.0, pw
-        best = _margin_xy(0.0, pw, uz, st, mv, cs, buf)
-        m = _margin_xy(0.0, -pw, uz, st, mv, cs, buf)
-        if m > best:
-            ny, best = -pw, m
+        # Push away from the wall nearer to being hit with no lateral command: a choice that
+        # does not flip from step to step while one wall is the danger.
+        nx, ny = 0.0, pw * _wall_side(0.0, 0.0, uz, st, mv, cs, buf)
+        best = _margin_xy(nx, ny, uz, st, mv, cs, buf)
         if best < 0.0:
             # The collective scales the tilt's acceleration: another vertical command that
             # the surfaces above and below still certify may let the walls' backup through.
@@ -468,10 +492,9 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
                 cz = lz * (k / 4.0 - 1.0)
                 if _margin_z(cz, st, mv) < 0.0:
                     continue
-                for sgn in (-1.0, 1.0):
-                    m = _margin_xy(0.0, sgn * pw, cz, st, mv, cs, buf)
-                    if m > best:
-                        ny, best, uz = sgn * pw, m, cz
+                m = _margin_xy(nx, ny, cz, st, mv, cs, buf)
+                if m > best:
+                    best, uz = m, cz
         for need in (res, 0.0):
             lam = 1.0
             if best >= need:
@@ -512,11 +535,12 @@ def _filter_one(o, action, yaw_ref, oi, mv, out, st, buf, cs, a0):
 
 
 @njit(cache=True)
-def filter_batch(obs, actions, yaw_ref_rate, oi, mv, out_action, out_intervened, out_certified, out_correction):
+def filter_batch(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_certified, out_correction):
     """Filter each row of ``actions`` (n, 4) at ``obs`` (n, obs_dim) into the outputs.
 
-    :param yaw_ref_rate: (n,) the inner loop's yaw-rate reference (rad/s): the integral of
-        the applied yaw commands, which the observation does not carry (the wrapper keeps it).
+    :param yaw_ref: (n, 2) the inner loop's yaw-rate reference (rad/s) and yaw reference (rad):
+        integrals of the applied yaw commands, which the observation does not carry (the
+        wrapper keeps them).
     :param oi: obs_index(layout). :param mv: the model vector (model.build_model).
     Outputs: applied action (n, 4) in [-1, 1]; intervened (applied != clipped action);
     certified (the applied action is certified at a state inside the model's
@@ -525,14 +549,14 @@ def filter_batch(obs, actions, yaw_ref_rate, oi, mv, out_action, out_intervened,
     st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
     for i in range(obs.shape[0]):
         out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
-            obs[i], actions[i], yaw_ref_rate[i], oi, mv, out_action[i], st, buf, cs, a0)
+            obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
 
 
 @njit(cache=True, parallel=True)
-def filter_batch_parallel(obs, actions, yaw_ref_rate, oi, mv, out_action, out_intervened, out_certified,
+def filter_batch_parallel(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_certified,
                           out_correction):
     """filter_batch over the cores (numba prange): the same per-row code."""
     for i in prange(obs.shape[0]):
         st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
         out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
-            obs[i], actions[i], yaw_ref_rate[i], oi, mv, out_action[i], st, buf, cs, a0)
+            obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)

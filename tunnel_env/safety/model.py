@@ -91,6 +91,7 @@ MODEL_FIELDS = (
     # disturbance toward each side (m/s^2) and the net braking away from it
     "d_along", "d_wall", "brake_wall", "d_ground", "brake_ground", "d_ceiling", "brake_ceiling",
     "suction_ceiling",  # extra thrust fraction at the ceiling's limit: push up eps (g + u_z)
+    "climb_max_mps2",  # the upward acceleration the rotors deliver at the tilt limit
     # Case I sphere: horizontal and vertical backup push, disturbance along each, radius kept
     "sphere_push_h", "sphere_push_v", "sphere_d_h", "sphere_d_v", "sphere_margin",
     # real-state checks
@@ -134,6 +135,15 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
     brake = bp.surface_accel_max(config)
     idx = {s: SURFACES.index(s) for s in SURFACES}
     push_h = brake[idx["wall_left"]] + bp.disturbance_along(config, "lateral")
+    # What the collective can climb at the tilt limit (all four rotors at full): a low
+    # thrust-to-weight caps the ground's backup below accel_limit_z_mps2.
+    climb = min(config.accel_limit_z_mps2, config.gravity_mps2 * (
+        config.thrust_to_weight * math.cos(config.tilt_limit_rad + params.tilt_margin_rad) - 1.0))
+    if climb <= bp.disturbance_along(config, "vertical"):
+        raise ValueError(f"thrust_to_weight={config.thrust_to_weight} leaves {climb:.3f} m/s^2 of climb, "
+                         f"not more than the vertical disturbance bound "
+                         f"{bp.disturbance_along(config, 'vertical'):.3f} m/s^2: the shield cannot brake a fall")
+    brake_ground = min(brake[idx["ground"]], climb - bp.disturbance_along(config, "vertical"))
     tilt = config.tilt_limit_rad + params.tilt_margin_rad
     ev, el = envelope_extents_m(config, tilt)
     mg = params.margin_m
@@ -150,7 +160,8 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "motor_lag_s": config.motor_time_constant_s, "mix_arm_m": config.arm_length_m / math.sqrt(2.0),
         "rotor_max_n": config.rotor_thrust_max_n, "mass_kg": config.mass_kg,
         "inertia_xy": config.inertia_kgm2[0],
-        "lag_z_s": params.lag_z_s,
+        # the motor lag, unless the parameter says more
+        "lag_z_s": max(params.lag_z_s, 1.5 * config.motor_time_constant_s),
         "model_err_xy_mps": params.model_err_xy_mps, "model_err_z_mps": params.model_err_z_mps,
         "y_lo": ds[idx["wall_left"]] + el + mg,
         "y_hi": config.tunnel_width_m - ds[idx["wall_right"]] - el - mg,
@@ -161,9 +172,10 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "d_along": config.wind_max_mps2 * config.wind,
         "d_wall": bp.disturbance_along(config, "lateral"),
         "brake_wall": push_h - bp.disturbance_along(config, "lateral"),
-        "d_ground": bp.disturbance_along(config, "vertical"), "brake_ground": brake[idx["ground"]],
+        "d_ground": bp.disturbance_along(config, "vertical"), "brake_ground": brake_ground,
         "d_ceiling": bp.disturbance_along(config, "vertical"), "brake_ceiling": brake[idx["ceiling"]],
         "suction_ceiling": float(bp.ceiling_suction(config, ds[idx["ceiling"]])),
+        "climb_max_mps2": climb,
         "min_clear_ground": ds[idx["ground"]], "min_clear_ceiling": ds[idx["ceiling"]],
         "min_clear_wall": ds[idx["wall_left"]], "tilt_max_rad": tilt,
         "yaw_rate_max": params.yaw_rate_max_radps, "hold_yaw": params.hold_yaw_rad,

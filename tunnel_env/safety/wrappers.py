@@ -40,12 +40,13 @@ class ShieldFilter:
         self.model = build_model(config, self.params)
         self.obs_index = obs_index(layout)
 
-    def filter(self, obs: np.ndarray, actions: np.ndarray, yaw_ref_rate: np.ndarray | None = None):
+    def filter(self, obs: np.ndarray, actions: np.ndarray, yaw_ref: np.ndarray | None = None):
         """Filter a batch.
 
         :param obs: (n, obs_dim) observations. :param actions: (n, 4) finite actions.
-        :param yaw_ref_rate: (n,) the inner loop's yaw-rate reference (rad/s; zeros at reset):
-            :meth:`advance_yaw_ref` keeps it from the applied actions.
+        :param yaw_ref: (n, 2) the inner loop's yaw-rate reference (rad/s) and yaw reference
+            (rad): :meth:`reset_yaw_ref` at reset, :meth:`advance_yaw_ref` after each step.
+            None: at rest with the present yaw.
         :return: (applied (n, 4) float32, intervened (n,) bool, certified (n,) bool,
             correction (n,) float64).
         :raises ValueError: NaN or inf in ``actions`` (the env refuses them too).
@@ -61,21 +62,42 @@ class ShieldFilter:
         hit = np.empty(n, dtype=np.bool_)
         cert = np.empty(n, dtype=np.bool_)
         corr = np.empty(n)
-        yr = np.zeros(n) if yaw_ref_rate is None else np.ascontiguousarray(yaw_ref_rate, dtype=np.float64)
+        yr = self.reset_yaw_ref(obs) if yaw_ref is None else np.ascontiguousarray(yaw_ref, dtype=np.float64)
         kernel = filter_batch_parallel if n >= PARALLEL_MIN_BATCH else filter_batch
         kernel(obs, acts, yr, self.obs_index, self.model, applied, hit, cert, corr)
         return applied.astype(np.float32), hit, cert, corr
 
-    def advance_yaw_ref(self, yaw_ref_rate: np.ndarray, applied: np.ndarray) -> np.ndarray:
-        """The yaw-rate reference after one control period of the applied actions (the
-        inner loop integrates the yaw-acceleration command, clipped at yaw_rate_limit)."""
+    def reset_yaw_ref(self, obs: np.ndarray) -> np.ndarray:
+        """(n, 2) yaw references at reset: at rest, at the present yaw."""
+        obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        out = np.zeros((obs.shape[0], 2))
+        out[:, 1] = obs[:, self.obs_index[2] + 2]
+        return out
+
+    def advance_yaw_ref(self, yaw_ref: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """The yaw references after one control period of the applied actions (the inner
+        loop integrates the yaw-acceleration command into the yaw-rate reference, clipped at
+        yaw_rate_limit, and that into the yaw reference)."""
         c = self.config
-        step = applied[:, 3].astype(np.float64) * c.yaw_accel_limit_radps2 * c.control_dt_s
-        return np.clip(yaw_ref_rate + step, -c.yaw_rate_limit_radps, c.yaw_rate_limit_radps)
+        T = c.control_dt_s
+        acc = applied[:, 3].astype(np.float64) * c.yaw_accel_limit_radps2
+        rate = np.clip(yaw_ref[:, 0] + acc * T, -c.yaw_rate_limit_radps, c.yaw_rate_limit_radps)
+        out = np.empty_like(yaw_ref)
+        out[:, 0] = rate
+        out[:, 1] = yaw_ref[:, 1] + 0.5 * (yaw_ref[:, 0] + rate) * T
+        return out
 
 
 def _filter_for(env, params, who: str) -> ShieldFilter:
     base = env.unwrapped
+    inner = env
+    while inner is not base:  # the shield reads the env's own observation layout
+        if isinstance(inner, (gym.ObservationWrapper, gym.vector.VectorObservationWrapper)) or \
+                inner.observation_space != base.observation_space:
+            raise TypeError(f"{who} must wrap the TunnelFlight env below any observation wrapper "
+                            f"(it reads the observation by its layout); found {type(inner).__name__} "
+                            "inside: put it outside the shield")
+        inner = inner.env
     config, layout = getattr(base, "config", None), getattr(base, "obs_layout", None)
     if config is None or layout is None:
         raise TypeError(f"{who} needs a TunnelFlight env (with .config and .obs_layout), got {base!r}")
@@ -102,7 +124,7 @@ class CBFShield(gym.Wrapper):
         self.core = _filter_for(env, params, "CBFShield")
         self.penalty = _check_penalty(penalty)
         self._obs: np.ndarray | None = None
-        self._yaw_ref = np.zeros(1)
+        self._yaw_ref = np.zeros((1, 2))
 
     @property
     def params(self) -> ShieldParams:
@@ -111,7 +133,7 @@ class CBFShield(gym.Wrapper):
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = np.asarray(obs)
-        self._yaw_ref[:] = 0.0
+        self._yaw_ref = self.core.reset_yaw_ref(self._obs[None])
         return obs, info
 
     def step(self, action):
@@ -140,7 +162,8 @@ class CBFShieldVector(gym.vector.VectorWrapper):
     One compiled call filters the whole batch. ``info`` carries the shield keys as arrays
     of length ``num_envs`` with Gymnasium's ``_key`` masks. Sub-envs that autoreset this
     step (``AutoresetMode.NEXT_STEP``) ignore their action; the shield passes it through
-    and reports no intervention (and a certified step) there.
+    and reports no intervention and an uncertified step there (it did not check the state
+    the sub-env resets into).
 
     :param env: a TunnelFlight vector env. :param params, penalty: as CBFShield.
     """
@@ -155,7 +178,7 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
         self._next_step_reset = mode == gym.vector.AutoresetMode.NEXT_STEP
         self._mask = np.ones(self.num_envs, dtype=bool)
-        self._yaw_ref = np.zeros(self.num_envs)
+        self._yaw_ref = np.zeros((self.num_envs, 2))
 
     @property
     def params(self) -> ShieldParams:
@@ -165,7 +188,7 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = np.array(obs, copy=True)
         self._autoreset[:] = False
-        self._yaw_ref[:] = 0.0
+        self._yaw_ref = self.core.reset_yaw_ref(self._obs)
         return obs, info
 
     def step(self, actions):
@@ -175,16 +198,16 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         if acts.shape != (self.num_envs, 4):
             raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {acts.shape}")
         skip = self._autoreset
-        self._yaw_ref[skip] = 0.0  # these sub-envs reset during this step
         applied, hit, cert, corr = self.core.filter(self._obs, acts, self._yaw_ref)
-        if skip.any():
+        if skip.any():  # these sub-envs reset during this step and ignore their action
             applied[skip] = np.clip(acts[skip], -1.0, 1.0)
-            hit[skip], cert[skip], corr[skip] = False, True, 0.0
+            hit[skip], cert[skip], corr[skip] = False, False, 0.0
         self._yaw_ref = self.core.advance_yaw_ref(self._yaw_ref, applied)
-        self._yaw_ref[skip] = 0.0
         out = np.where(hit[:, None], applied, acts) if hit.any() else acts
         obs, reward, terminated, truncated, info = self.env.step(out)
         self._obs = np.array(obs, copy=True)
+        if skip.any():
+            self._yaw_ref[skip] = self.core.reset_yaw_ref(self._obs[skip])
         if self._next_step_reset:
             self._autoreset = np.logical_or(terminated, truncated)
         for key, value in zip(INFO_KEYS, (hit, cert, corr, applied), strict=True):
