@@ -395,3 +395,14 @@ def test_ceiling_suction_model_matches_the_simulator():
         # the rotor planes sit 4 cm (body box) above the envelope: the bound is conservative
         assert dv / 0.1 <= -3.0 + eps * (9.81 - 3.0) + 1e-3
         assert dv / 0.1 > -3.0 + 1e-3  # and the suction does act
+
+
+def test_compiled_stopping_point_equals_its_numpy_formula():
+    """The numba kernel behind stopping_point_barrier against the formula written in NumPy."""
+    rng = np.random.default_rng(5)
+    q, w = rng.normal(0, 0.3, (200, 3)), rng.normal(0, 0.8, (200, 3))
+    r, ab, eps, veps = 0.4, 1.5, 1e-3, 0.05
+    h, _, _ = stopping_point_barrier(q, w, r, ab, eps, veps)
+    speed = np.sqrt(np.sum(w * w, axis=1) + veps ** 2)
+    ps = q + w * (speed / (2 * ab))[:, None]
+    np.testing.assert_allclose(h, r - np.sqrt(np.sum(ps * ps, axis=1) + eps ** 2), rtol=0, atol=1e-12)

@@ -257,3 +257,26 @@ def test_the_model_follows_the_config():
     assert weak[M["climb_max_mps2"]] < 3.0 and weak[M["brake_ground"]] < weak[M["climb_max_mps2"]]
     with pytest.raises(ValueError, match="thrust_to_weight"):
         build_model(TunnelFlightConfig(thrust_to_weight=1.05), ShieldParams())
+
+
+def test_vertical_extent_equals_a_numpy_simulation_of_its_model():
+    """The certificate's closed-form vertical extent (compiled) against a fine NumPy
+    simulation of the same model: lag-shifted double integrator, the command for one period,
+    then braking to rest, the shifted position drifting by lag * d."""
+    from tunnel_env.safety.certificate import _extent
+
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        s, v = rng.uniform(-0.5, 0.5), rng.uniform(-1.5, 1.5)
+        alpha, brake, dt, lag_d, err = rng.uniform(-4, 4), rng.uniform(0.5, 2.5), 0.1, rng.uniform(0, 0.05), 0.0
+        h = 1e-5
+        t = np.arange(0.0, dt, h)
+        pos = s + v * t + 0.5 * alpha * t ** 2
+        v1 = v + alpha * dt
+        top = max(pos.max(), s + v * dt + 0.5 * alpha * dt ** 2)
+        t_rest = dt
+        if v1 > 0:
+            tb = np.arange(0.0, v1 / brake, h)
+            top = max(top, (s + v * dt + 0.5 * alpha * dt ** 2 + v1 * tb - 0.5 * brake * tb ** 2).max())
+            t_rest += v1 / brake
+        assert _extent(s, v, alpha, brake, dt, lag_d, err) == pytest.approx(top + lag_d * t_rest, abs=1e-6)
