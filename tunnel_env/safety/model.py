@@ -102,6 +102,25 @@ MODEL_FIELDS = (
 M = {name: i for i, name in enumerate(MODEL_FIELDS)}
 
 
+# Config fields whose defaults the shield's measured claims (docs/shield.md) were taken at;
+# changing them changes the inner loop the model reduces, and the red-team sweep found
+# violations (with honest flags) for larger motor lags, low thrust-to-weight, a 0.5 s
+# control period, a 10x inertia, a stronger wind bound or sidewall, no yaw-rate gain and
+# a 0.9 m tunnel.
+MEASURED_AT_DEFAULTS = (
+    "motor_time_constant_s", "thrust_to_weight", "control_dt_s", "inertia_kgm2", "mass_kg",
+    "wind_max_mps2", "sidewall_max_lateral_n", "yaw_rate_kp_nms_per_rad", "tunnel_width_m",
+    "att_angle_gain_1ps", "att_angle_accel_radps2", "att_rate_limit_radps", "att_rate_gain_1ps",
+    "att_torque_limit_nm",
+)
+
+
+def unmeasured_fields(config: TunnelFlightConfig) -> list[str]:
+    """The MEASURED_AT_DEFAULTS fields that ``config`` sets away from their defaults."""
+    default = type(config)()
+    return [f for f in MEASURED_AT_DEFAULTS if getattr(config, f) != getattr(default, f)]
+
+
 def envelope_extents_m(config: TunnelFlightConfig, tilt_rad: float) -> tuple[float, float]:
     """(vertical, lateral) largest distance from the centre to the envelope over roll and
     pitch in [-tilt, tilt] and every yaw (m), on a grid plus the corners."""

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from tunnel_env.safety.certificate import filter_batch, filter_batch_parallel, obs_index
-from tunnel_env.safety.model import ShieldParams, build_model
+from tunnel_env.safety.model import ShieldParams, build_model, unmeasured_fields
 
 # Batches at least this large use the parallel kernel (below it, waking threads costs more).
 PARALLEL_MIN_BATCH = 64
@@ -39,6 +39,11 @@ class ShieldFilter:
         self.config = config
         self.model = build_model(config, self.params)
         self.obs_index = obs_index(layout)
+        changed = unmeasured_fields(config)
+        if changed:
+            gym.logger.warn(f"the CBF shield's safety counts were measured at the default {changed}; "
+                            "with these values its model still applies but its claims are not measured "
+                            "(docs/shield.md, Known limits)")
 
     def filter(self, obs: np.ndarray, actions: np.ndarray, yaw_ref: np.ndarray | None = None):
         """Filter a batch.
