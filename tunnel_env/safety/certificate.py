@@ -158,6 +158,22 @@ def _att_step(t, w, al, goal, lim, h, km, mv):
     return t + w * h, w, al
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _tilt_pair_step(tx, wx, ax, ty, wy, ay, ex, ey, lim, cpsi, spsi, h, km, mv):
+    """One rollout step of both tilt axes from their errors (ex, ey) to target: angle law ->
+    rate command -> rate loop, body-frame torque limits and shared headroom -> motor lag.
+    Returns (tx, wx, ax, ty, wy, ay): tilts, rates and motor states."""
+    ex, ey = _att_error(ex, ey)
+    rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
+    ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
+    cx, cy = _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - wy), cpsi, spsi, lim, mv)
+    ax += (cx - ax) * km
+    ay += (cy - ay) * km
+    wx += ax * h
+    wy += ay * h
+    return tx + wx * h, wx, ax, ty + wy * h, wy, ay
+
+
 @njit(cache=True, fastmath=_FM)
 def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, mv, cs):
     """Both horizontal axes under command (ux, uy) at collective fz for one control period,
@@ -172,16 +188,8 @@ def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, mv, cs):
     hi_x = lo_x = px
     hi_y = lo_y = py
     for _ in range(n_c):
-        ex, ey = _att_error(tx - gx, ty - gy)
-        rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
-        ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
-        cx, cy = _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - wy), cpsi, spsi, lim, mv)
-        ax_al += (cx - ax_al) * km
-        ay_al += (cy - ay_al) * km
-        wx += ax_al * h
-        wy += ay_al * h
-        tx += wx * h
-        ty += wy * h
+        tx, wx, ax_al, ty, wy, ay_al = _tilt_pair_step(tx, wx, ax_al, ty, wy, ay_al, tx - gx, ty - gy, lim,
+                                                       cpsi, spsi, h, km, mv)
         vx += fz * math.tan(tx) * h
         vy += fz * math.tan(ty) * h
         px += vx * h
@@ -257,16 +265,7 @@ def _wall_extent(cs, side, push, d, cpsi, spsi, mv):
     tau = t0
     vq = 0.0
     for _ in range(_N_ROLL):
-        ex, ey = _att_error(tx, t - goal)
-        rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
-        ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
-        cx, cy = _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - w), cpsi, spsi, lim, mv)
-        alx += (cx - alx) * km
-        al += (cy - al) * km
-        wx += alx * h
-        w += al * h
-        tx += wx * h
-        t += w * h
+        tx, wx, alx, t, w, al = _tilt_pair_step(tx, wx, alx, t, w, al, tx, t - goal, lim, cpsi, spsi, h, km, mv)
         # the vertical command is the agent's: the worst collective at each instant
         v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
         p += v * h
