@@ -39,6 +39,7 @@ import numpy as np
 
 from tunnel_env.barriers import (
     SURFACE_NORMALS,
+    attitude_accel,
     barrier_kind,
     delayed_stopping_point_barrier,
     sphere_barrier,
@@ -46,7 +47,6 @@ from tunnel_env.barriers import (
 )
 from tunnel_env.config import SURFACES, TunnelFlightConfig
 from tunnel_env.layout import ObsLayout
-from tunnel_env.shield import attitude_accel
 from tunnelflight.baselines.model import N_AXES, condensed_matrices
 from tunnelflight.baselines.presets import MPCParams
 

@@ -512,3 +512,22 @@ def cbf_rows(obs, layout: ObsLayout, config: TunnelFlightConfig, params: Barrier
     if params.robust:
         b = b + np.linalg.norm(dh_dv, axis=-1) * params.disturbance(config)
     return dh_dv, b
+
+
+def attitude_accel(obs: np.ndarray, layout, config: TunnelFlightConfig) -> np.ndarray:
+    """Horizontal world acceleration the present attitude produces (z entry 0).
+
+    Thrust along body z (ZYX Euler angles), its vertical part balancing gravity plus the
+    last vertical command (that command acts within a physics step or two).
+
+    :param obs: (n, obs_dim) observations.
+    :return: (n, 3) m/s^2.
+    """
+    euler = obs[:, layout["euler_rad"]]
+    (cr, cp, cy), (sr, sp, sy) = np.cos(euler).T, np.sin(euler).T
+    zz = np.maximum(cp * cr, 0.2)
+    lift = (config.gravity_mps2 + obs[:, layout["last_action"].start + 2] * config.accel_limit_z_mps2) / zz
+    acc = np.zeros((obs.shape[0], 3))
+    acc[:, 0] = lift * (cy * sp * cr + sy * sr)
+    acc[:, 1] = lift * (sy * sp * cr - cy * sr)
+    return acc
