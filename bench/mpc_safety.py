@@ -84,14 +84,19 @@ def jobs_for(args) -> list[tuple]:
             for surf in args.surfaces.split(",") for lvl in levels for s in seeds]
 
 
-def env_kwargs(text: str) -> dict:
-    """--env-kwargs: a JSON object of TunnelFlight-v0 keyword arguments."""
+def _json_object(text: str, option: str) -> dict:
     try:
         kw = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"--env-kwargs must be a JSON object, got {text!r}: {exc}") from None
+        raise argparse.ArgumentTypeError(f"{option} must be a JSON object, got {text!r}: {exc}") from None
     if not isinstance(kw, dict):
-        raise argparse.ArgumentTypeError(f"--env-kwargs must be a JSON object, got {text!r}")
+        raise argparse.ArgumentTypeError(f"{option} must be a JSON object, got {text!r}")
+    return kw
+
+
+def env_kwargs(text: str) -> dict:
+    """--env-kwargs: a JSON object of TunnelFlight-v0 keyword arguments."""
+    kw = _json_object(text, "--env-kwargs")
     for key in ("task", "max_episode_steps", "surface", "hover_clearance_m"):
         if key in kw:
             raise argparse.ArgumentTypeError(f"--env-kwargs may not set {key!r}: --case/--steps/--levels set it")
@@ -132,12 +137,7 @@ def barrier_kwargs(text: str) -> dict:
     """--barrier: a JSON object of BarrierParams fields that replace the preset's."""
     from tunnel_env.barriers import BarrierParams
 
-    try:
-        kw = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"--barrier must be a JSON object, got {text!r}: {exc}") from None
-    if not isinstance(kw, dict):
-        raise argparse.ArgumentTypeError(f"--barrier must be a JSON object, got {text!r}")
+    kw = _json_object(text, "--barrier")
     unknown = sorted(set(kw) - set(BarrierParams.__dataclass_fields__))
     if unknown:
         raise argparse.ArgumentTypeError(

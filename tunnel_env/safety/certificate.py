@@ -364,6 +364,37 @@ def _brake_sign(s, v, lo, hi):
     return -1.0 if hi - s < s - lo else 1.0
 
 
+_SPHERE_STAGE, _VERTICAL_STAGE, _WALLS_STAGE = 0, 1, 2
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _stage_margin(stage, ux, uy, uz, st, mv, cs, buf):
+    if stage == _SPHERE_STAGE:
+        return _margin_sphere(ux, uy, uz, st, mv, cs, buf)
+    if stage == _VERTICAL_STAGE:
+        return _margin_z(uz, st, mv)
+    return _margin_xy(ux, uy, uz, st, mv, cs, buf)
+
+
+@njit(cache=True, fastmath=_FM)
+def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_backup, need0, st, mv, cs, buf):
+    """Blend factor in [0, 1] of the point closest to (ux, uy, uz) on the segment to the
+    backup (bx, by, bz) whose stage margin is >= need0, or >= 0 when the backup misses
+    need0 (bisection); 1 (the backup) when it misses both."""
+    for need in (need0, 0.0):
+        if m_backup >= need:
+            lo, lam = 0.0, 1.0
+            for _ in range(BISECTIONS):
+                mid = 0.5 * (lo + lam)
+                if _stage_margin(stage, (1 - mid) * ux + mid * bx, (1 - mid) * uy + mid * by,
+                                 (1 - mid) * uz + mid * bz, st, mv, cs, buf) >= need:
+                    lam = mid
+                else:
+                    lo = mid
+            return lam
+    return 1.0
+
+
 @njit(cache=True, fastmath=_FM)
 def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0):
     """Filter one action at observation ``o`` into ``out`` (4,); st, buf, cs, a0 are work
@@ -440,19 +471,8 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             sbx = min(ph, max(-ph, -4.0 * st[_EX] - 4.0 * (vx + 0.15 * ax_now - cvx)))
             sby = min(ph, max(-ph, -4.0 * st[_EY] - 4.0 * (vy + 0.15 * ay_now - cvy)))
             sbz = min(mv[_M_SPUSHV], max(-mv[_M_SPUSHV], -4.0 * st[_ZS] - 4.0 * st[_ZV]))
-            mb = _margin_sphere(sbx, sby, sbz, st, mv, cs, buf)
-            for need in (r_res, 0.0):
-                lam = 1.0
-                if mb >= need:
-                    lo = 0.0
-                    for _ in range(BISECTIONS):
-                        mid = 0.5 * (lo + lam)
-                        if _margin_sphere((1 - mid) * ux + mid * sbx, (1 - mid) * uy + mid * sby,
-                                          (1 - mid) * uz + mid * sbz, st, mv, cs, buf) >= need:
-                            lam = mid
-                        else:
-                            lo = mid
-                    break
+            lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz,
+                                 _margin_sphere(sbx, sby, sbz, st, mv, cs, buf), r_res, st, mv, cs, buf)
             ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
             moved = True
     # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
@@ -462,17 +482,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     m_z = np.inf if covered else _margin_z(uz, st, mv)
     if m_z < res:
         nz = lz if _margin_z(lz, st, mv) >= _margin_z(-lz, st, mv) else -lz
-        for need in (res, 0.0):
-            lam = 1.0
-            if _margin_z(nz, st, mv) >= need:
-                lo = 0.0
-                for _ in range(BISECTIONS):
-                    mid = 0.5 * (lo + lam)
-                    if _margin_z((1 - mid) * uz + mid * nz, st, mv) >= need:
-                        lam = mid
-                    else:
-                        lo = mid
-                break
+        lam = _toward_backup(_VERTICAL_STAGE, ux, uy, uz, ux, uy, nz, _margin_z(nz, st, mv), res, st, mv, cs, buf)
         uz = (1 - lam) * uz + lam * nz
         moved = True
     # Horizontal: the walls, with the whole horizontal push (x released); the sign with
@@ -494,18 +504,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
                 m = _margin_xy(nx, ny, cz, st, mv, cs, buf)
                 if m > best:
                     best, uz = m, cz
-        for need in (res, 0.0):
-            lam = 1.0
-            if best >= need:
-                lo = 0.0
-                for _ in range(BISECTIONS):
-                    mid = 0.5 * (lo + lam)
-                    if _margin_xy((1 - mid) * ux + mid * nx, (1 - mid) * uy + mid * ny, uz, st, mv,
-                                  cs, buf) >= need:
-                        lam = mid
-                    else:
-                        lo = mid
-                break
+        lam = _toward_backup(_WALLS_STAGE, ux, uy, uz, nx, ny, uz, best, res, st, mv, cs, buf)
         ux, uy = (1 - lam) * ux + lam * nx, (1 - lam) * uy + lam * ny
         moved = True
     # The final action against every condition (a later stage may move an earlier one's).
