@@ -213,8 +213,11 @@ class CBFShieldVector(gym.vector.VectorWrapper):
         self._obs = np.array(obs, copy=True)
         if skip.any():
             self._yaw_ref[skip] = self.core.reset_yaw_ref(self._obs[skip])
+        done = np.logical_or(terminated, truncated)
         if self._next_step_reset:
-            self._autoreset = np.logical_or(terminated, truncated)
+            self._autoreset = done
+        elif done.any():  # same-step autoreset: these rows already hold the reset observation
+            self._yaw_ref[done] = self.core.reset_yaw_ref(self._obs[done])
         for key, value in zip(INFO_KEYS, (hit, cert, corr, applied), strict=True):
             info[key] = value
             info["_" + key] = self._mask
