@@ -11,11 +11,11 @@ bound pushing toward it). Vertically the collective acts through the motor lag a
 so the stopping point of the lag-shifted state s~ = s + tau v, v~ = v + tau a (exact
 double integrator in the command, drifting by tau d) is used in closed form. Case I
 bounds the vehicle inside a box (x, y, z extents about the moving centre) and certifies
-the sphere when the box's half-diagonal fits.
+the sphere when the box's half-diagonal fits. Module docs: docs/shield.md.
 
 When the agent's action is not certified, the filter moves it toward the backup along
 the segment between them and returns the certified point closest to the agent's
-(bisection; vertical first, then horizontal, then the sphere jointly). When not even
+(bisection; the Case I sphere jointly first, then the vertical, then the walls). When not even
 the backup is certified (a state the model says cannot be saved, or one outside its
 assumptions) it applies the backup and reports the step uncertified.
 """
@@ -353,15 +353,6 @@ def _margin_z(uz, st, mv):
     d_up = mv[_M_DC] + mv[_M_SUC] * (mv[_M_G] + uz)
     return _vertical_margin(st[_SZ], st[_VZ], uz, mv[_M_ZLO], mv[_M_ZHI], mv[_M_DG], d_up,
                             mv[_M_BG], mv[_M_BC], mv)
-
-
-@njit(cache=True, fastmath=_FM, inline="always")
-def _brake_sign(s, v, lo, hi):
-    """Sign of the backup's push on one axis: against the motion, or at (near) rest away
-    from the nearer limit. ``v`` is the velocity the axis will have when the push acts."""
-    if abs(v) > 0.05:
-        return -1.0 if v > 0.0 else 1.0
-    return -1.0 if hi - s < s - lo else 1.0
 
 
 _SPHERE_STAGE, _VERTICAL_STAGE, _WALLS_STAGE = 0, 1, 2

@@ -76,7 +76,7 @@ class ShieldParams:
 # Horizontal rollout step (s) and longest braking time it follows (s), assumptions: the
 # attitude loop's fastest mode is the 25 1/s rate loop; 2.5 s stops 2 m/s at 0.8 m/s^2.
 ROLLOUT_STEP_S = 0.01
-BRAKE_STEP_S = 0.02  # after the candidate period (validated against 0.01 s: docs/shield.md)
+BRAKE_STEP_S = 0.02  # after the candidate period (the counts of docs/shield.md were taken with it)
 ROLLOUT_HORIZON_S = 2.5
 # Names of the entries of the model vector, in order; the kernel indexes by M_<NAME>.
 MODEL_FIELDS = (
