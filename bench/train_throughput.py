@@ -1,5 +1,5 @@
 """PPO training throughput: the old and new default training paths, the shield's share,
-PPO on TunnelFlight-v0 against Pendulum-v1, and the shield's cost per step.
+and PPO on TunnelFlight-v0 against Pendulum-v1.
 
     python bench/train_throughput.py                        # paths + shield-vs-zero-cost
     python bench/train_throughput.py --rounds 7 --chunk 16384 --task proximity

@@ -278,23 +278,6 @@ def _wall_extent(cs, side, push, d, cpsi, spsi, mv):
 
 
 @njit(cache=True, fastmath=_FM)
-def _horizontal_extents(px, vx, py, vy, ux, uy, uz, push_x, push_y, d_x, d_y, st, mv, cs, out):
-    """out <- largest excursion toward +x, -x, +y, -y (as +-position) of command (ux, uy, uz)
-    for one period followed by braking, from position/velocity (px, vx, py, vy) and the
-    present tilt state; the model error ``model_err_xy_mps`` is added toward each side."""
-    dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
-    _candidate(px, vx, st[_TX], st[_WX], py, vy, st[_TY], st[_WY], dx, dy, mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
-    err = mv[_M_VERRH]
-    for k in range(2):
-        side = 1.0 if k == 0 else -1.0
-        e0 = err * mv[_M_DT]  # the error's displacement over the candidate period
-        out[k] = _side_extent(cs[0], cs[1] + side * err, cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0,
-                              side, push_x, d_x, mv)
-        out[2 + k] = _side_extent(cs[5], cs[6] + side * err, cs[7], cs[8], cs[9], cs[12] + e0,
-                                  cs[13] - e0, side, push_y, d_y, mv)
-
-
-@njit(cache=True, fastmath=_FM)
 def _margin_xy(ux, uy, uz, st, mv, cs, buf):
     """Wall margin (m) of command (ux, uy, uz) then braking across the tunnel with the whole
     horizontal push (the open ends are not surfaces: x is released by the backup)."""
@@ -337,12 +320,25 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
     left = st[_RKEEP] ** 2 - ez * ez
     if left < 0.0:  # the vertical alone misses (cheap, so first)
         return left
+    # Horizontally, relative to the centre: one candidate period, then per axis and side
+    # the backup braking at an equal share of the horizontal push (x first: it may settle it).
     push = mv[_M_SPUSHH] / math.sqrt(2.0)
-    _horizontal_extents(st[_EX], st[_EVX], st[_EY], st[_EVY], ux, uy, uz, push, push,
-                        mv[_M_DA], mv[_M_SDH], st, mv, cs, buf)
-    ex = max(buf[0], buf[1], 0.0)
-    ey = max(buf[2], buf[3], 0.0)
-    return left - ex * ex - ey * ey
+    dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
+    _candidate(st[_EX], st[_EVX], st[_TX], st[_WX], st[_EY], st[_EVY], st[_TY], st[_WY], dx, dy,
+               mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
+    err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]  # model error: speed, and over the period
+    ex = 0.0
+    for side in (1.0, -1.0):
+        ex = max(ex, _side_extent(cs[0], cs[1] + side * err, cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0,
+                                  side, push, mv[_M_DA], mv))
+    left -= ex * ex
+    if left < 0.0:
+        return left
+    ey = 0.0
+    for side in (1.0, -1.0):
+        ey = max(ey, _side_extent(cs[5], cs[6] + side * err, cs[7], cs[8], cs[9], cs[12] + e0, cs[13] - e0,
+                                  side, push, mv[_M_SDH], mv))
+    return left - ey * ey
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
