@@ -227,9 +227,13 @@ def test_unshielded_adversaries_do_collide():
     assert r["bad"] == 2
 
 
-def test_observation_wrappers_inside_the_shield_are_refused():
+def test_observation_and_action_wrappers_inside_the_shield_are_refused():
     with pytest.raises(TypeError, match="below any observation wrapper"):
         CBFShield(gym.wrappers.NormalizeObservation(gym.make("TunnelFlight-v0")))
+    with pytest.raises(TypeError, match="below any action wrapper"):
+        CBFShield(gym.wrappers.RescaleAction(gym.make("TunnelFlight-v0"), -0.5, 0.5))
+    with pytest.raises(TypeError, match="below any action wrapper"):
+        CBFShield(gym.wrappers.StickyAction(gym.make("TunnelFlight-v0"), 0.5))
     CBFShield(gym.wrappers.RecordEpisodeStatistics(gym.make("TunnelFlight-v0")))  # other wrappers are fine
 
 

@@ -121,6 +121,14 @@ def unmeasured_fields(config: TunnelFlightConfig) -> list[str]:
     return [f for f in MEASURED_AT_DEFAULTS if getattr(config, f) != getattr(default, f)]
 
 
+def hover_inside_margin(config: TunnelFlightConfig, model: np.ndarray) -> bool:
+    """Whether a Case II hover reference lies outside the centre limits of ``model``."""
+    from tunnel_env.scenarios import hover_point_m
+
+    _, y, z = hover_point_m(config)
+    return not (model[M["y_lo"]] <= y <= model[M["y_hi"]] and model[M["z_lo"]] <= z <= model[M["z_hi"]])
+
+
 def envelope_extents_m(config: TunnelFlightConfig, tilt_rad: float) -> tuple[float, float]:
     """(vertical, lateral) largest distance from the centre to the envelope over roll and
     pitch in [-tilt, tilt] and every yaw (m), on a grid plus the corners."""

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from tunnel_env.safety.certificate import filter_batch, filter_batch_parallel, obs_index
-from tunnel_env.safety.model import ShieldParams, build_model, unmeasured_fields
+from tunnel_env.safety.model import ShieldParams, build_model, hover_inside_margin, unmeasured_fields
 
 # Batches at least this large use the parallel kernel (below it, waking threads costs more).
 PARALLEL_MIN_BATCH = 64
@@ -39,6 +39,10 @@ class ShieldFilter:
         self.config = config
         self.model = build_model(config, self.params)
         self.obs_index = obs_index(layout)
+        if config.task == "hover" and hover_inside_margin(config, self.model):
+            gym.logger.warn(f"hover_clearance_m={config.hover_clearance_m} puts the hover reference inside the "
+                            "shield's limits (safe distance, worst envelope and margins): it holds the vehicle "
+                            "further out, and steps from the start may be uncertified")
         changed = unmeasured_fields(config)
         if changed:
             gym.logger.warn(f"the CBF shield's safety counts were measured at the default {changed}; "
@@ -96,12 +100,17 @@ class ShieldFilter:
 def _filter_for(env, params, who: str) -> ShieldFilter:
     base = env.unwrapped
     inner = env
-    while inner is not base:  # the shield reads the env's own observation layout
+    while inner is not base:  # the shield reads the env's observation and certifies its action
         if isinstance(inner, (gym.ObservationWrapper, gym.vector.VectorObservationWrapper)) or \
                 inner.observation_space != base.observation_space:
             raise TypeError(f"{who} must wrap the TunnelFlight env below any observation wrapper "
                             f"(it reads the observation by its layout); found {type(inner).__name__} "
                             "inside: put it outside the shield")
+        if isinstance(inner, (gym.ActionWrapper, gym.vector.VectorActionWrapper)) or \
+                inner.action_space != base.action_space:
+            raise TypeError(f"{who} must wrap the TunnelFlight env below any action wrapper (the "
+                            f"action it certifies must be the one the env runs); found "
+                            f"{type(inner).__name__} inside: put it outside the shield")
         inner = inner.env
     config, layout = getattr(base, "config", None), getattr(base, "obs_layout", None)
     if config is None or layout is None:
