@@ -59,7 +59,7 @@ OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "cl
 # turns away from its target (measured: at 0.8 rad off, a wall push was delivered toward
 # the wall for a second). Beyond this the state is outside the model (rad).
 YAW_TRACK_RAD = 0.3
-BISECTIONS = 7  # segment bisection steps: within 2^-7 of the closest certified point
+BISECTIONS = 6  # segment bisection steps: within 2^-6 of the closest certified point
 _N_ROLL = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
 _FM = {"contract", "arcp"}
 
@@ -458,13 +458,13 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             sbx = min(ph, max(-ph, -4.0 * st[_EX] - 4.0 * (vx + 0.15 * ax_now - cvx)))
             sby = min(ph, max(-ph, -4.0 * st[_EY] - 4.0 * (vy + 0.15 * ay_now - cvy)))
             sbz = min(mv[_M_SPUSHV], max(-mv[_M_SPUSHV], -4.0 * st[_ZS] - 4.0 * st[_ZV]))
-            lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz,
-                                 _margin_sphere(sbx, sby, sbz, st, mv, cs, buf), r_res, st, mv, cs, buf)
+            m_backup = _margin_sphere(sbx, sby, sbz, st, mv, cs, buf)
+            lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz, m_backup, r_res, st, mv, cs, buf)
             ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
             moved = True
+            m_sphere = m_backup  # the chosen point is certified exactly when the backup is
     # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
-    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and certified and \
-        _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0
+    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and certified and m_sphere >= 0.0
     # Vertical: full push, the sign with the larger margin.
     m_z = np.inf if covered else _margin_z(uz, st, mv)
     if m_z < res:
