@@ -278,23 +278,31 @@ def _wall_extent(cs, side, push, d, cpsi, spsi, mv):
 
 
 @njit(cache=True, fastmath=_FM)
-def _margin_xy(ux, uy, uz, st, mv, cs, buf):
+def _margin_xy(ux, uy, uz, st, mv, cs, buf, floor=-np.inf):
     """Wall margin (m) of command (ux, uy, uz) then braking across the tunnel with the whole
-    horizontal push (the open ends are not surfaces: x is released by the backup)."""
+    horizontal push (the open ends are not surfaces: x is released by the backup). With a
+    finite ``floor`` the nearer wall goes first and, if its margin is below ``floor``, that
+    margin is returned without the other (the bisection only asks which side of it)."""
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
     err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
     push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
-    cs[6] += err
-    cs[12] += e0
-    up = _wall_extent(cs, 1.0, push, d, st[_CPSI], st[_SPSI], mv)
-    cs[6] -= 2.0 * err
-    cs[12] -= e0
-    cs[13] -= e0
-    down = _wall_extent(cs, -1.0, push, d, st[_CPSI], st[_SPSI], mv)
-    buf[2], buf[3] = up, down
-    return min(mv[_M_YHI] - up, -mv[_M_YLO] - down)
+    first = 1.0 if st[_PY] > 0.5 * (mv[_M_YLO] + mv[_M_YHI]) else -1.0
+    m = np.inf
+    for k in range(2):
+        side = first if k == 0 else -first
+        # the model error toward this side, in speed and over the candidate period
+        cs[6] += side * err
+        cs[12 if side > 0.0 else 13] += side * e0
+        ext = _wall_extent(cs, side, push, d, st[_CPSI], st[_SPSI], mv)
+        cs[6] -= side * err
+        cs[12 if side > 0.0 else 13] -= side * e0
+        buf[2 if side > 0.0 else 3] = ext
+        m = min(m, (mv[_M_YHI] if side > 0.0 else -mv[_M_YLO]) - ext)
+        if m < floor:
+            return m
+    return m
 
 
 @njit(cache=True, fastmath=_FM)
@@ -355,12 +363,12 @@ _SPHERE_STAGE, _VERTICAL_STAGE, _WALLS_STAGE = 0, 1, 2
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
-def _stage_margin(stage, ux, uy, uz, st, mv, cs, buf):
+def _stage_margin(stage, ux, uy, uz, need, st, mv, cs, buf):
     if stage == _SPHERE_STAGE:
         return _margin_sphere(ux, uy, uz, st, mv, cs, buf)
     if stage == _VERTICAL_STAGE:
         return _margin_z(uz, st, mv)
-    return _margin_xy(ux, uy, uz, st, mv, cs, buf)
+    return _margin_xy(ux, uy, uz, st, mv, cs, buf, need)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -374,7 +382,7 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_backup, need0, st, mv, cs, b
             for _ in range(BISECTIONS):
                 mid = 0.5 * (lo + lam)
                 if _stage_margin(stage, (1 - mid) * ux + mid * bx, (1 - mid) * uy + mid * by,
-                                 (1 - mid) * uz + mid * bz, st, mv, cs, buf) >= need:
+                                 (1 - mid) * uz + mid * bz, need, st, mv, cs, buf) >= need:
                     lam = mid
                 else:
                     lo = mid

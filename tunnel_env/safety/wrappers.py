@@ -17,7 +17,12 @@ import gymnasium as gym
 import numpy as np
 
 from tunnel_env.safety.certificate import filter_batch, filter_batch_parallel, obs_index
-from tunnel_env.safety.model import ShieldParams, build_model, hover_inside_margin, unmeasured_fields
+from tunnel_env.safety.model import (
+    ShieldParams,
+    build_model,
+    hover_inside_margin,
+    unmeasured_fields,
+)
 
 # Batches at least this large use the parallel kernel (below it, waking threads costs more).
 PARALLEL_MIN_BATCH = 64
