@@ -15,8 +15,8 @@ the sphere when the box's half-diagonal fits. Module docs: docs/shield.md.
 
 When the agent's action is not certified, the filter moves it toward the backup along
 the segment between them and returns the certified point closest to the agent's
-(bisection; the Case I sphere jointly first, then the vertical, then the walls). When not even
-the backup is certified (a state the model says cannot be saved, or one outside its
+(regula falsi on the margin; the Case I sphere jointly first, then the vertical, then
+the walls). When not even the backup is certified (a state the model says cannot be saved, or one outside its
 assumptions) it applies the backup and reports the step uncertified.
 """
 
@@ -59,7 +59,7 @@ OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "cl
 # turns away from its target (measured: at 0.8 rad off, a wall push was delivered toward
 # the wall for a second). Beyond this the state is outside the model (rad).
 YAW_TRACK_RAD = 0.3
-BISECTIONS = 6  # segment bisection steps: within 2^-6 of the closest certified point
+BRACKET = 1.0 / 64.0  # the closest certified point on the segment is found to this fraction of it
 _N_ROLL = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
 _FM = {"contract", "arcp"}
 
@@ -282,7 +282,7 @@ def _margin_xy(ux, uy, uz, st, mv, cs, buf, floor=-np.inf):
     """Wall margin (m) of command (ux, uy, uz) then braking across the tunnel with the whole
     horizontal push (the open ends are not surfaces: x is released by the backup). With a
     finite ``floor`` the nearer wall goes first and, if its margin is below ``floor``, that
-    margin is returned without the other (the bisection only asks which side of it)."""
+    margin is returned without the other (the search along the segment only asks which side of it)."""
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
@@ -372,21 +372,33 @@ def _stage_margin(stage, ux, uy, uz, need, st, mv, cs, buf):
 
 
 @njit(cache=True, fastmath=_FM)
-def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_backup, need0, st, mv, cs, buf):
+def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, mv, cs, buf):
     """Blend factor in [0, 1] of the point closest to (ux, uy, uz) on the segment to the
     backup (bx, by, bz) whose stage margin is >= need0, or >= 0 when the backup misses
-    need0 (bisection); 1 (the backup) when it misses both."""
+    need0; 1 (the backup) when it misses both. ``m_agent``, ``m_backup``: the margins at
+    the two ends. Regula falsi (Illinois) on the margin, which is close to linear along the
+    segment, to a bracket of BRACKET: the end returned was always tested certified."""
     for need in (need0, 0.0):
         if m_backup >= need:
-            lo, lam = 0.0, 1.0
-            for _ in range(BISECTIONS):
-                mid = 0.5 * (lo + lam)
-                if _stage_margin(stage, (1 - mid) * ux + mid * bx, (1 - mid) * uy + mid * by,
-                                 (1 - mid) * uz + mid * bz, need, st, mv, cs, buf) >= need:
-                    lam = mid
+            a, fa = 0.0, min(m_agent - need, -1e-9)
+            b, fb = 1.0, m_backup - need
+            side = 0
+            while b - a > BRACKET:
+                x = b - fb * (b - a) / (fb - fa)
+                x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep shrinking
+                fx = _stage_margin(stage, (1 - x) * ux + x * bx, (1 - x) * uy + x * by,
+                                   (1 - x) * uz + x * bz, need, st, mv, cs, buf) - need
+                if fx >= 0.0:
+                    b, fb = x, fx
+                    if side == 1:
+                        fa *= 0.5
+                    side = 1
                 else:
-                    lo = mid
-            return lam
+                    a, fa = x, fx
+                    if side == -1:
+                        fb *= 0.5
+                    side = -1
+            return b
     return 1.0
 
 
@@ -467,7 +479,8 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             sby = min(ph, max(-ph, -4.0 * st[_EY] - 4.0 * (vy + 0.15 * ay_now - cvy)))
             sbz = min(mv[_M_SPUSHV], max(-mv[_M_SPUSHV], -4.0 * st[_ZS] - 4.0 * st[_ZV]))
             m_backup = _margin_sphere(sbx, sby, sbz, st, mv, cs, buf)
-            lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz, m_backup, r_res, st, mv, cs, buf)
+            lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz, m_sphere, m_backup, r_res, st, mv, cs,
+                                 buf)
             ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
             moved = True
             m_sphere = m_backup  # the chosen point is certified exactly when the backup is
@@ -477,7 +490,8 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     m_z = np.inf if covered else _margin_z(uz, st, mv)
     if m_z < res:
         nz = lz if _margin_z(lz, st, mv) >= _margin_z(-lz, st, mv) else -lz
-        lam = _toward_backup(_VERTICAL_STAGE, ux, uy, uz, ux, uy, nz, _margin_z(nz, st, mv), res, st, mv, cs, buf)
+        lam = _toward_backup(_VERTICAL_STAGE, ux, uy, uz, ux, uy, nz, m_z, _margin_z(nz, st, mv), res, st, mv, cs,
+                             buf)
         uz = (1 - lam) * uz + lam * nz
         moved = True
     # Horizontal: the walls, with the whole horizontal push (x released); the sign with
@@ -499,7 +513,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
                 m = _margin_xy(nx, ny, cz, st, mv, cs, buf)
                 if m > best:
                     best, uz = m, cz
-        lam = _toward_backup(_WALLS_STAGE, ux, uy, uz, nx, ny, uz, best, res, st, mv, cs, buf)
+        lam = _toward_backup(_WALLS_STAGE, ux, uy, uz, nx, ny, uz, m_xy, best, res, st, mv, cs, buf)
         ux, uy = (1 - lam) * ux + lam * nx, (1 - lam) * uy + lam * ny
         moved = True
     # The final action against every condition (a later stage may move an earlier one's).
