@@ -65,29 +65,26 @@ def make(name: str, seed: int, task: str):
     state = {"d": push}
     half = max(1, int(round(float(arg or 0.6) / 2 / 0.1))) if kind in ("square", "tilt") else 1
 
-    def hold_x(obs):
-        lay = env_layout(obs)
+    def hold_x(env, obs):
+        """x command that keeps the vehicle near x = 6 m (clear of the tunnel's open ends)."""
+        lay = env.unwrapped.obs_layout
         return float(np.clip(0.4 * (6.0 - obs[lay["pos_m"]][0]) - 1.2 * obs[lay["vel_mps"]][0], -1, 1))
 
-    def env_layout(_obs):
-        return state["layout"]
-
     def act(env: gym.Env, obs: np.ndarray, k: int) -> np.ndarray:
-        state["layout"] = env.unwrapped.obs_layout
         if kind == "random":
             return rng.uniform(-1, 1, 4)
         if kind == "held":
             a = rng.uniform(-1, 1, 4)
-            a[0] = hold_x(obs)
+            a[0] = hold_x(env, obs)
             return a
         if kind == "tilt":
-            lay = state["layout"]
+            lay = env.unwrapped.obs_layout
             y = obs[lay["pos_m"]][1]
             roll, pitch, yaw = obs[lay["euler_rad"]]
             side = -1.0 if y < env.unwrapped.config.tunnel_width_m / 2 else 1.0
             push = side * (1.0 if (k // half) % 2 == 0 else -1.0)
             tilt_y = -roll * np.cos(yaw) + pitch * np.sin(yaw)  # world tilt toward +y
-            return np.array([hold_x(obs), push, 1.0 if tilt_y * side > 0 else -1.0, 0.0])
+            return np.array([hold_x(env, obs), push, 1.0 if tilt_y * side > 0 else -1.0, 0.0])
         if kind == "yaw":
             a = rng.uniform(-1, 1, 4)
             a[3] = 1.0 if (k // 5) % 2 == 0 else -1.0

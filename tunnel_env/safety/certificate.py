@@ -456,7 +456,6 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
         lo_yaw = max(lo_yaw, -yaw_rate / (dt * lyaw))
     yaw_cmd = min(max(a0[3], min(max(lo_yaw, -1.0), 1.0)), min(max(hi_yaw, -1.0), 1.0))
     ux, uy, uz = a0[0] * lx, a0[1] * ly, a0[2] * lz
-    certified = True
     m_sphere = np.inf
     moved = False
     # Each stage first looks for the action closest to the agent's that is certified with
@@ -485,7 +484,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             moved = True
             m_sphere = m_backup  # the chosen point is certified exactly when the backup is
     # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
-    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and certified and m_sphere >= 0.0
+    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and m_sphere >= 0.0
     # Vertical: full push, the sign with the larger margin.
     m_z = np.inf if covered else _margin_z(uz, st, mv)
     if m_z < res:
@@ -520,7 +519,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     if covered:  # the sphere stage's action, certified there
         certified = inside
     elif moved:  # the final action against every condition (a later stage may move an earlier one's)
-        certified = (certified and inside and _margin_z(uz, st, mv) >= 0.0
+        certified = (inside and _margin_z(uz, st, mv) >= 0.0
                      and (radius <= 0.0 or _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0)
                      and _margin_xy(ux, uy, uz, st, mv, cs, buf) >= 0.0)
     else:  # the agent's action passed every stage with its reserve
