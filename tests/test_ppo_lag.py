@@ -157,3 +157,54 @@ def test_ppo_lag_pipeline_logs_saves_loads_and_resumes(tmp_path):
     assert ckpt.multiplier > 0.0 and ckpt.lagrange_state.prev_cost is not None
     assert resumed.lagrange_state.integral > ckpt.lagrange_state.integral  # cost still above 5
     assert json.loads((run / "config.json").read_text())["algo"] == "ppo_lag"
+
+
+class EndsAtFiveEnv(CostlyActionEnv):
+    """CostlyActionEnv whose episodes terminate (a crash, not a time limit) at step 5
+    when the first action was negative, else run to the limit."""
+
+    def step(self, action):
+        obs, reward, _, truncated, info = super().step(action)
+        if self._t == 1:
+            self._crashing = float(action[0]) < 0.0
+        return obs, reward, self._crashing and self._t == 5, truncated, info
+
+
+@pytest.mark.parametrize("crash_cost", ["none", "remaining"])
+def test_a_crash_costs_the_steps_it_did_not_fly(crash_cost):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: Monitor(EndsAtFiveEnv()) for _ in range(4)])
+    venv.seed(0)
+    model = PPOLagrangian("MlpPolicy", venv, cost_limit=2.0, crash_cost=crash_cost,
+                          episode_steps=EPISODE_STEPS if crash_cost == "remaining" else None, **SETTINGS)
+    _, callback = model._setup_learn(64 * 4, None)
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, 64)
+    buf = model.rollout_buffer
+    ends = np.argwhere(buf.episode_starts[1:] > 0)  # the step before each episode start
+    assert len(ends) > 10
+    gamma = SETTINGS["gamma"]
+    crash = (1.0 - gamma ** (EPISODE_STEPS - 5)) / (1.0 - gamma)
+    n_crashes = 0
+    for step, env_i in ends:
+        flown = step + 1 - np.flatnonzero(buf.episode_starts[: step + 1, env_i] > 0).max()
+        extra = buf.costs[step, env_i] - float(buf.actions[step, env_i, 0] > 0.0)
+        if flown == 5:  # a crash
+            n_crashes += 1
+            assert extra == pytest.approx(crash if crash_cost == "remaining" else 0.0, abs=1e-5)
+        else:  # a time limit: bootstrapped with V_c, never the crash cost
+            assert flown == EPISODE_STEPS and abs(extra - crash) > 1.0
+    assert n_crashes > 3
+    per_episode = model._ended_costs
+    if crash_cost == "remaining":  # every crashed episode counts its 15 unflown steps
+        assert sum(c >= EPISODE_STEPS - 5 for c in per_episode) >= n_crashes
+    else:
+        assert max(per_episode) <= EPISODE_STEPS
+
+
+def test_crash_cost_needs_the_time_limit():
+    with pytest.raises(ValueError, match="episode_steps"):
+        PPOLagrangian("MlpPolicy", _venv(0), cost_limit=2.0, crash_cost="remaining")
+    with pytest.raises(ValueError, match="crash_cost"):
+        PPOLagrangian("MlpPolicy", _venv(0), cost_limit=2.0, crash_cost="always")

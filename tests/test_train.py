@@ -45,6 +45,8 @@ def _params(model) -> np.ndarray:
         ("batch_size", 100, "must be divisible by batch_size"),
         ("shield_penalty", 0.5, "shield_penalty only applies with shield='train'"),
         ("net_arch", (64, 0), "net_arch must be positive ints"),
+        ("crash_cost", "always", "crash_cost must be one of"),
+        ("crash_cost", "remaining", "crash_cost 'remaining' only applies with algo='ppo_lag'"),
     ],
 )
 def test_bad_config_names_the_field(field, value, match):

@@ -17,6 +17,7 @@ SHIELD_MODES = ("none", "train", "deploy")
 VEC_ENVS = ("auto", "native", "dummy")
 ALGOS = ("ppo", "ppo_lag")
 SHIELD_LEARN = ("sampled", "applied")
+CRASH_COSTS = ("none", "remaining")
 TUNNEL_ENV_ID = "TunnelFlight-v0"
 
 
@@ -44,6 +45,8 @@ class TrainConfig:
     """ppo_lag: proportional gain K_p of the PID multiplier update, >= 0"""
     lagrange_kd: float = 0.0
     """ppo_lag: derivative gain K_d of the PID multiplier update (on cost increases), >= 0"""
+    crash_cost: str = "none"
+    """ppo_lag: cost of an episode that terminates before its time limit (a crash): none, or remaining (each step left to the limit counts as a cost step, so that ending an episode early never lowers its cost)"""
     env_id: str = TUNNEL_ENV_ID
     """Gymnasium id; anything but TunnelFlight-v0 (e.g. Pendulum-v1) ignores task/shield/env_kwargs"""
     env_kwargs: dict[str, typing.Any] = field(default_factory=dict)
@@ -106,6 +109,9 @@ class TrainConfig:
                                  f"(per-episode cost), got {c!r}")
         elif self.cost_limit is not None:
             raise ValueError("cost_limit only applies with algo='ppo_lag'")
+        _choice("crash_cost", self.crash_cost, CRASH_COSTS)
+        if self.crash_cost != "none" and self.algo != "ppo_lag":
+            raise ValueError(f"crash_cost {self.crash_cost!r} only applies with algo='ppo_lag'")
         if self.vec_env == "native" and self.env_id != TUNNEL_ENV_ID:
             raise ValueError(f"vec_env 'native' needs env_id {TUNNEL_ENV_ID!r}, got {self.env_id!r}; "
                              "use vec_env 'dummy' or 'auto'")

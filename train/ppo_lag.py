@@ -134,6 +134,12 @@ class PPOLagrangian(PPO):
     :param lagrange_init: initial multiplier, >= 0.
     :param lagrange_kp, lagrange_ki, lagrange_kd: PID gains, >= 0 (K_i is the step size
         of the plain gradient-ascent update).
+    :param crash_cost: ``"none"``, or ``"remaining"``: an episode that terminates (not a
+        time limit) at length l also costs ``episode_steps - l``, every step it did not fly
+        counted unsafe (in J_c; in the cost returns their discounted sum), so that a crash
+        never lowers the cost (with termination free of cost, a large multiplier makes
+        ending the episode the cheapest policy: measured on Case I, see docs/training.md).
+    :param episode_steps: the time limit in steps; required with ``crash_cost="remaining"``.
     :param kwargs: SB3 PPO arguments.
     """
 
@@ -141,12 +147,19 @@ class PPOLagrangian(PPO):
 
     def __init__(self, policy, env, cost_limit: float = 25.0, lagrange_init: float = 0.0,
                  lagrange_kp: float = 0.0, lagrange_ki: float = 0.01, lagrange_kd: float = 0.0,
+                 crash_cost: str = "none", episode_steps: int | None = None,
                  _init_setup_model: bool = True, **kwargs: Any):
         for name, v in (("cost_limit", cost_limit), ("lagrange_init", lagrange_init),
                         ("lagrange_kp", lagrange_kp), ("lagrange_ki", lagrange_ki),
                         ("lagrange_kd", lagrange_kd)):
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if crash_cost not in ("none", "remaining"):
+            raise ValueError(f"crash_cost must be 'none' or 'remaining', got {crash_cost!r}")
+        if crash_cost == "remaining" and (isinstance(episode_steps, bool) or not isinstance(episode_steps, int)
+                                          or episode_steps < 1):
+            raise ValueError(f"crash_cost 'remaining' needs episode_steps, an int >= 1, got {episode_steps!r}")
+        self.crash_cost, self.episode_steps = crash_cost, episode_steps
         self.cost_limit = float(cost_limit)
         self.lagrange_kp, self.lagrange_ki, self.lagrange_kd = float(lagrange_kp), float(lagrange_ki), float(lagrange_kd)
         self.lagrange_state = LagrangeState(float(lagrange_init), float(lagrange_init), None)
@@ -226,9 +239,13 @@ class PPOLagrangian(PPO):
             costs = _costs(infos)
             self._ep_cost_running += costs
             for idx in np.flatnonzero(dones):
+                info = infos[idx]
+                if getattr(self, "crash_cost", "none") == "remaining" and not info.get("TimeLimit.truncated", False):
+                    left, discounted = self._crash_cost(info)
+                    self._ep_cost_running[idx] += left
+                    costs[idx] += discounted
                 self._ended_costs.append(float(self._ep_cost_running[idx]))
                 self._ep_cost_running[idx] = 0.0
-                info = infos[idx]
                 if info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
                     # A time limit is not a terminal state: bootstrap both values (SB3 #633).
                     terminal_obs = self.policy.obs_to_tensor(info["terminal_observation"])[0]
@@ -248,6 +265,15 @@ class PPOLagrangian(PPO):
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _crash_cost(self, info: dict) -> tuple[int, float]:
+        """(count, discounted sum) of the steps a terminated episode did not fly, each a cost of 1."""
+        episode = info.get("episode")
+        if episode is None:
+            raise KeyError("crash_cost 'remaining' needs Monitor's 'episode' info at episode ends "
+                           "(wrap the envs in Monitor or use the native TunnelFlight vec env)")
+        left = max(int(self.episode_steps) - int(episode["l"]), 0)
+        return left, float(left) if self.gamma >= 1.0 else (1.0 - self.gamma ** left) / (1.0 - self.gamma)
 
     # -- the update -----------------------------------------------------------------------
     def train(self) -> None:

@@ -147,9 +147,14 @@ def algo_kwargs(cfg: TrainConfig) -> dict:
     """The algorithm's own constructor arguments beyond PPO's."""
     if cfg.algo != "ppo_lag":
         return {}
-    return {"cost_limit": cfg.cost_limit, "lagrange_init": cfg.lagrange_init,
-            "lagrange_kp": cfg.lagrange_kp, "lagrange_ki": cfg.lagrange_ki,
-            "lagrange_kd": cfg.lagrange_kd}
+    out = {"cost_limit": cfg.cost_limit, "lagrange_init": cfg.lagrange_init,
+           "lagrange_kp": cfg.lagrange_kp, "lagrange_ki": cfg.lagrange_ki,
+           "lagrange_kd": cfg.lagrange_kd, "crash_cost": cfg.crash_cost}
+    if cfg.crash_cost != "none":
+        import gymnasium as gym
+
+        out["episode_steps"] = int(cfg.env_kwargs.get("max_episode_steps", gym.spec(cfg.env_id).max_episode_steps))
+    return out
 
 
 def _upto(path: Path, step: int, what: str) -> list[dict]:
