@@ -94,12 +94,12 @@ def _tols(text: str) -> tuple[float, ...]:
 
 def _shipped_learned() -> list[str]:
     """The shipped learned policies: ``ppo`` (and ``ppo+shield``, the shield at deployment
-    only) and ``ppo_shield`` (trained behind the shield) when the train package ships them."""
+    only), ``ppo_shield`` (trained behind the shield) and ``ppo_lag`` (PPO-Lagrangian),
+    those the train package ships."""
     out = []
     if learned_tasks(ControllerSpec("ppo")):
         out += ["ppo", "ppo+shield"]
-    if learned_tasks(ControllerSpec("ppo_shield")):
-        out.append("ppo_shield")
+    out += [name for name in ("ppo_shield", "ppo_lag") if learned_tasks(ControllerSpec(name))]
     return out
 
 

@@ -353,7 +353,7 @@ def load_files(spec: ControllerSpec, task: str) -> LoadedPolicy:
 
 def tasks(spec: ControllerSpec) -> frozenset[str]:
     """Tasks a controller may fly: all for scripted, imported and task-free policies,
-    the training task for a run folder, the shipped tasks for ``ppo``/``ppo_shield``."""
+    the training task for a run folder, the shipped tasks for ``ppo``/``ppo_shield``/``ppo_lag``."""
     if spec.scripted or spec.name in ("import", "object"):
         return ALL_TASKS
     if spec.name == "run":
@@ -368,8 +368,7 @@ def tasks(spec: ControllerSpec) -> frozenset[str]:
             info = zoo_run(path)
             return frozenset((_task_of(info["env_id"], info["env_kwargs"], f"run={path}")[0],))
         return ALL_TASKS
+    from tunnelflight.eval.specs import is_shipped_kind
     from tunnelflight.train.shipped import policy_configs
 
-    mode = "none" if spec.name == "ppo" else "train"
-    return frozenset(c.get("task", "bounding") for _, c in policy_configs()
-                     if c.get("shield", "none") == mode)
+    return frozenset(c.get("task", "bounding") for _, c in policy_configs() if is_shipped_kind(spec.name, c))

@@ -45,13 +45,15 @@ def controller_and_env(spec: ControllerSpec, kwargs: dict, max_episode_steps: in
 
 
 def shipped_policy_name(name: str, task: str) -> str:
-    """The shipped policy for ``ppo`` (trained without shield) or ``ppo_shield`` (trained
-    behind it), found by the task and shield mode in each shipped config.json."""
+    """The shipped policy for ``ppo`` (trained without shield), ``ppo_shield`` (trained
+    behind it) or ``ppo_lag`` (PPO-Lagrangian), found by the task, shield mode and
+    algorithm in each shipped config.json."""
+    from tunnelflight.eval.specs import SHIPPED_KIND, is_shipped_kind
     from tunnelflight.train.shipped import policy_configs
 
-    mode = "none" if name == "ppo" else "train"
+    mode = SHIPPED_KIND[name][0]
     runs = policy_configs()
-    match = [n for n, c in runs if c.get("task", "bounding") == task and c.get("shield", "none") == mode]
+    match = [n for n, c in runs if c.get("task", "bounding") == task and is_shipped_kind(name, c)]
     if not match:
         have = [f"{n} (task={c.get('task')}, shield={c.get('shield')})" for n, c in runs]
         raise FileNotFoundError(

@@ -8,7 +8,7 @@ Controller text syntax (the CLI's ``--controllers``)::
     naive_mpc | mpc_hc | mpc_cbf        scripted MPC (tunnelflight.baselines.make_policy)
     mpc_cbf:slsqp                       ... with the paper's SciPy SLSQP solver (default qp)
     mpc_cbf@paper                       ... with the paper's printed CBF parameters
-    ppo | ppo_shield                    a learned policy shipped with the train package
+    ppo | ppo_shield | ppo_lag          a learned policy shipped with the train package
     run=PATH                            a python -m train run folder, an rl-zoo3 run folder
                                         or a plain SB3 model zip (tunnelflight.eval.policies)
     module.path:attr                    any policy object, callable obs -> action or
@@ -25,7 +25,14 @@ from dataclasses import dataclass, field
 from tunnelflight.baselines.names import CONTROLLERS as SCRIPTED
 from tunnelflight.baselines.names import PRESETS, SOLVERS
 
-SHIPPED_LEARNED = ("ppo", "ppo_shield")
+# Shipped learned controller -> the (shield mode, algorithm) of its shipped config.json.
+SHIPPED_KIND = {"ppo": ("none", "ppo"), "ppo_shield": ("train", "ppo"), "ppo_lag": ("none", "ppo_lag")}
+SHIPPED_LEARNED = tuple(SHIPPED_KIND)
+
+
+def is_shipped_kind(name: str, config: dict) -> bool:
+    """Whether the shipped policy with ``config`` (its config.json) is controller ``name``'s."""
+    return (config.get("shield", "none"), config.get("algo", "ppo")) == SHIPPED_KIND[name]
 OUTSIDE = ("import", "object")  # a policy named by module:attr, or handed over in-process
 
 
@@ -33,7 +40,7 @@ OUTSIDE = ("import", "object")  # a policy named by module:attr, or handed over 
 class ControllerSpec:
     """One controller, by name.
 
-    :param name: ``naive_mpc``, ``mpc_hc``, ``mpc_cbf``, ``ppo``, ``ppo_shield``, ``run``,
+    :param name: ``naive_mpc``, ``mpc_hc``, ``mpc_cbf``, ``ppo``, ``ppo_shield``, ``ppo_lag``, ``run``,
         ``import`` or ``object``.
     :param solver: scripted only: ``qp`` (PIQP fast path) or ``slsqp`` (paper path).
     :param preset: scripted only: CBF parameters, ``default`` or ``paper``.
