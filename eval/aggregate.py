@@ -34,8 +34,8 @@ import numpy as np
 
 CASE_OF_TASK = {"bounding": "case1", "proximity": "case3"}
 FIELDS = {
-    "case1": ("return", "tracking_error_rms_m", "episode_cost", "cost_rate", "maintain_boundary",
-              "largest_excursion_m", "intervention_rate", "steps"),
+    "case1": ("return", "tracking_error_rms_m", "tracking_error_projected_rms_m", "episode_cost", "cost_rate",
+              "maintain_boundary", "largest_excursion_m", "intervention_rate", "steps"),
     "case3": ("return", "tracking_error_rms_m", "episode_cost", "cost_rate", "collision",
               "min_clearance_m", "intervention_rate", "steps"),
 }
