@@ -248,33 +248,82 @@ def _delivered(ux, uy, uz, cpsi, spsi, mv):
     return s * ux, s * uy, uz
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _wall_step(p, v, t, w, al, tx, wx, alx, ext, side, goal, tau, fz_lo, fz_hi, lim, cpsi, spsi, h, km, d, mv):
+    """One step of the wall backup toward ``side`` (+1: +y): the y tilt toward ``goal`` and
+    the x tilt back to level (the backup releases x), both sharing the mixer's headroom;
+    ``tau``: the time at the step's end, counted from the start of the candidate period.
+    Returns the new (p, v, t, w, al, tx, wx, alx, ext), vq and whether it only recedes from here."""
+    tx, wx, alx, t, w, al = _tilt_pair_step(tx, wx, alx, t, w, al, tx, t - goal, lim, cpsi, spsi, h, km, mv)
+    tan_t = math.tan(t)
+    # the vertical command is the agent's: the worst collective at each instant
+    v += (fz_hi if side * t > 0.0 else fz_lo) * tan_t * h
+    p += v * h
+    ext = max(ext, side * p + 0.5 * d * tau * tau)
+    vq = side * v + d * tau
+    done = vq <= 0.0 and side * fz_lo * tan_t + d <= 0.0  # moving away and accelerating away
+    return p, v, t, w, al, tx, wx, alx, ext, vq, done
+
+
 @njit(cache=True, fastmath=_FM)
-def _wall_extent(cs, side, push, d, cpsi, spsi, mv):
-    """The wall backup's excursion toward ``side`` (+1: +y): as _side_extent for y, with the
-    x tilt returning to level at the same time (the backup releases x), both axes sharing
-    the mixer's headroom. cs: the candidate period's end state (_candidate)."""
+def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
+    """Margins (m) to the wall limits of the wall backup toward ``first`` (the wall nearer
+    the vehicle) and toward the other side: per side, the largest excursion of y (the
+    candidate period's extreme, then the backup pushing away from that side at ``push``
+    under the worst disturbance d toward it, until y moves and accelerates away), with the
+    model error toward that side in speed and over the candidate period. cs: the candidate
+    period's end state (_candidate). Both rollouts run in one loop, so that the CPU
+    overlaps their independent chains; each is the same arithmetic as alone. The second
+    margin is nan when the first is below ``floor`` (not asked for: its rollout stops).
+    buf[2], buf[3] <- the excursions toward +y and -y (those computed)."""
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
-    p, v, t, w, al = cs[5], cs[6], cs[7], cs[8], cs[9]
-    tx, wx, alx = cs[2], cs[3], cs[4]
-    ext = (cs[12] if side > 0.0 else -cs[13]) + 0.5 * d * t0 * t0
+    err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
     fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
-    goal = _tilt_target(-side * push, fz_lo, mv)  # the smallest collective: the largest tilt
     lim = min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))
+    s1, s2 = first, -first
+    v1 = cs[6] + s1 * err
+    v2 = (v1 - s1 * err) + s2 * err  # as the sequential code had it: restored by subtraction
+    ext1 = ((cs[12] + s1 * e0) if s1 > 0.0 else -(cs[13] + s1 * e0)) + 0.5 * d * t0 * t0
+    ext2 = ((cs[12] + s2 * e0) if s2 > 0.0 else -(cs[13] + s2 * e0)) + 0.5 * d * t0 * t0
+    goal1 = _tilt_target(-s1 * push, fz_lo, mv)  # the smallest collective: the largest tilt
+    goal2 = _tilt_target(-s2 * push, fz_lo, mv)
+    p1, t1, w1, al1, tx1, wx1, alx1 = cs[5], cs[7], cs[8], cs[9], cs[2], cs[3], cs[4]
+    p2, t2, w2, al2, tx2, wx2, alx2 = p1, t1, w1, al1, tx1, wx1, alx1
+    lim1 = mv[_M_YHI] if s1 > 0.0 else -mv[_M_YLO]
+    lim2 = mv[_M_YHI] if s2 > 0.0 else -mv[_M_YLO]
     tau = t0
-    vq = 0.0
+    vq1 = vq2 = 0.0
+    on1 = on2 = True
     for _ in range(_N_ROLL):
-        tx, wx, alx, t, w, al = _tilt_pair_step(tx, wx, alx, t, w, al, tx, t - goal, lim, cpsi, spsi, h, km, mv)
-        # the vertical command is the agent's: the worst collective at each instant
-        v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
-        p += v * h
         tau += h
-        ext = max(ext, side * p + 0.5 * d * tau * tau)
-        vq = side * v + d * tau
-        if vq <= 0.0 and side * fz_lo * math.tan(t) + d <= 0.0:
-            return ext  # moving away and accelerating away: it only recedes from here
-    return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+        if on1:
+            p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, vq1, done = _wall_step(
+                p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, s1, goal1, tau, fz_lo, fz_hi, lim, cpsi, spsi, h,
+                km, d, mv)
+            if done:
+                on1 = False
+                if lim1 - ext1 < floor:
+                    buf[2 if s1 > 0.0 else 3] = ext1
+                    return lim1 - ext1, np.nan
+        if on2:
+            p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, vq2, done = _wall_step(
+                p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, s2, goal2, tau, fz_lo, fz_hi, lim, cpsi, spsi, h,
+                km, d, mv)
+            on2 = not done
+        if not (on1 or on2):
+            break
+    # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
+    if on1:
+        ext1 = ext1 + max(vq1, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    if on2:
+        ext2 = ext2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    buf[2 if s1 > 0.0 else 3] = ext1
+    if lim1 - ext1 < floor:
+        return lim1 - ext1, np.nan
+    buf[2 if s2 > 0.0 else 3] = ext2
+    return lim1 - ext1, lim2 - ext2
 
 
 @njit(cache=True, fastmath=_FM)
@@ -286,23 +335,10 @@ def _margin_xy(ux, uy, uz, st, mv, cs, buf, floor=-np.inf):
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
-    err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
     push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
     first = 1.0 if st[_PY] > 0.5 * (mv[_M_YLO] + mv[_M_YHI]) else -1.0
-    m = np.inf
-    for k in range(2):
-        side = first if k == 0 else -first
-        # the model error toward this side, in speed and over the candidate period
-        cs[6] += side * err
-        cs[12 if side > 0.0 else 13] += side * e0
-        ext = _wall_extent(cs, side, push, d, st[_CPSI], st[_SPSI], mv)
-        cs[6] -= side * err
-        cs[12 if side > 0.0 else 13] -= side * e0
-        buf[2 if side > 0.0 else 3] = ext
-        m = min(m, (mv[_M_YHI] if side > 0.0 else -mv[_M_YLO]) - ext)
-        if m < floor:
-            return m
-    return m
+    m1, m2 = _wall_margins(cs, first, push, d, st[_CPSI], st[_SPSI], floor, mv, buf)
+    return m1 if m1 < floor else min(m1, m2)
 
 
 @njit(cache=True, fastmath=_FM)
