@@ -100,7 +100,15 @@ def _vertical_margin(s, v, uz, lo, hi, d_lo, d_hi, b_lo, b_hi, mv):
 # ---- horizontal: the attitude loop rolled out ------------------------------------------
 @njit(cache=True, fastmath=_FM, inline="always")
 def _tilt_target(u, fz, mv):
-    return min(mv[_M_TLIM], max(-mv[_M_TLIM], math.atan(u / fz)))
+    return _tilt_of(u / fz, mv)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _tilt_of(q, mv):
+    """The tilt (rad) whose tangent is q, clipped to the tilt limit. Callers with two targets
+    from one collective divide once: a second division by the same number could become a
+    multiplication by its reciprocal (fastmath arcp) and move the target by an ulp."""
+    return min(mv[_M_TLIM], max(-mv[_M_TLIM], math.atan(q)))
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -201,35 +209,65 @@ def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, mv, cs):
     cs[10], cs[11], cs[12], cs[13] = hi_x, lo_x, hi_y, lo_y
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _side_step(p, v, t, w, al, ext, side, goal, tau, fz_lo, fz_hi, lim, h, km, d, mv):
+    """One step of one horizontal axis' backup pushing away from ``side`` (+1: +axis) with
+    its tilt toward ``goal``; ``tau``: the time at the step's end. Returns the new
+    (p, v, t, w, al, ext), vq and whether it only recedes from here."""
+    t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
+    tan_t = math.tan(t)
+    # the vertical command is the agent's: the worst collective at each instant
+    v += (fz_hi if side * t > 0.0 else fz_lo) * tan_t * h
+    p += v * h
+    ext = max(ext, side * p + 0.5 * d * tau * tau)
+    vq = side * v + d * tau
+    done = vq <= 0.0 and side * fz_lo * tan_t + d <= 0.0  # moving away and accelerating away
+    return p, v, t, w, al, ext, vq, done
+
+
 @njit(cache=True, fastmath=_FM)
-def _side_extent(p, v, t, w, al, hi_c, lo_c, side, push, d, mv):
-    """Largest excursion toward ``side`` (+1: +axis, -1: -axis) of one horizontal axis, in
-    units of side * position: the candidate period (its extreme, hi_c / lo_c), then the
-    backup pushing away from ``side`` at ``push`` under the worst disturbance d (toward
-    ``side``) until the axis moves and accelerates away. (p, v, t, w, al): the nominal state after
-    the candidate period. The disturbance adds d tau^2 / 2 to the position and d tau to the
-    velocity, tau counted from the start of the candidate period."""
+def _side_extents(p, v, t, w, al, hi_c, lo_c, err, push, d, mv):
+    """Largest excursion (m, >= 0) of one horizontal axis toward either side: per side, the
+    candidate period (its extreme, hi_c / lo_c), then the backup pushing away from that
+    side at ``push`` under the worst disturbance d (toward it) until the axis moves and
+    accelerates away. (p, v, t, w, al): the nominal state after the candidate period; the
+    model error ``err`` (m/s) is added to v toward each side. The disturbance adds
+    d tau^2 / 2 to the position and d tau to the velocity, tau counted from the start of the
+    candidate period. Both sides' rollouts run in one loop, so that the CPU overlaps their
+    independent chains; each is the same arithmetic as alone."""
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
-    ext = (hi_c if side > 0.0 else -lo_c) + 0.5 * d * t0 * t0
+    e1 = hi_c + 0.5 * d * t0 * t0
+    e2 = -lo_c + 0.5 * d * t0 * t0
     fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
-    goal = _tilt_target(-side * push, fz_lo, mv)  # the smallest collective: the largest tilt
+    q = push / fz_lo  # the smallest collective: the largest tilt
+    goal1, goal2 = _tilt_of(-q, mv), _tilt_of(q, mv)
     lim = 0.5 * min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))  # half the headroom per axis
+    p1, v1, t1, w1, al1 = p, v + err, t, w, al
+    p2, v2, t2, w2, al2 = p, v - err, t, w, al
     tau = t0
+    vq1 = vq2 = 0.0
+    on1 = on2 = True
     for _ in range(_N_ROLL):
-        t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
-        # the vertical command is the agent's: the worst collective at each instant
-        v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
-        p += v * h
         tau += h
-        q = side * p + 0.5 * d * tau * tau
-        ext = max(ext, q)
-        vq = side * v + d * tau
-        if vq <= 0.0 and side * fz_lo * math.tan(t) + d <= 0.0:
-            return ext  # moving away and accelerating away: it only recedes from here
+        if on1:
+            p1, v1, t1, w1, al1, e1, vq1, done = _side_step(p1, v1, t1, w1, al1, e1, 1.0, goal1, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d, mv)
+            on1 = not done
+        if on2:
+            p2, v2, t2, w2, al2, e2, vq2, done = _side_step(p2, v2, t2, w2, al2, e2, -1.0, goal2, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d, mv)
+            on2 = not done
+        if not (on1 or on2):
+            break
     # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
-    return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    if on1:
+        e1 = e1 + max(vq1, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    if on2:
+        e2 = e2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    return max(max(0.0, e1), e2)
+
 
 
 # Per-env state the margins read (indices into a small work vector).
@@ -287,8 +325,8 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
     v2 = (v1 - s1 * err) + s2 * err  # as the sequential code had it: restored by subtraction
     ext1 = ((cs[12] + s1 * e0) if s1 > 0.0 else -(cs[13] + s1 * e0)) + 0.5 * d * t0 * t0
     ext2 = ((cs[12] + s2 * e0) if s2 > 0.0 else -(cs[13] + s2 * e0)) + 0.5 * d * t0 * t0
-    goal1 = _tilt_target(-s1 * push, fz_lo, mv)  # the smallest collective: the largest tilt
-    goal2 = _tilt_target(-s2 * push, fz_lo, mv)
+    q = push / fz_lo  # the smallest collective: the largest tilt
+    goal1, goal2 = _tilt_of(-s1 * q, mv), _tilt_of(-s2 * q, mv)
     p1, t1, w1, al1, tx1, wx1, alx1 = cs[5], cs[7], cs[8], cs[9], cs[2], cs[3], cs[4]
     p2, t2, w2, al2, tx2, wx2, alx2 = p1, t1, w1, al1, tx1, wx1, alx1
     lim1 = mv[_M_YHI] if s1 > 0.0 else -mv[_M_YLO]
@@ -371,17 +409,11 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
     _candidate(st[_EX], st[_EVX], st[_TX], st[_WX], st[_EY], st[_EVY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
     err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]  # model error: speed, and over the period
-    ex = 0.0
-    for side in (1.0, -1.0):
-        ex = max(ex, _side_extent(cs[0], cs[1] + side * err, cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0,
-                                  side, push, mv[_M_DA], mv))
+    ex = _side_extents(cs[0], cs[1], cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0, err, push, mv[_M_DA], mv)
     left -= ex * ex
     if left < 0.0:
         return left
-    ey = 0.0
-    for side in (1.0, -1.0):
-        ey = max(ey, _side_extent(cs[5], cs[6] + side * err, cs[7], cs[8], cs[9], cs[12] + e0, cs[13] - e0,
-                                  side, push, mv[_M_SDH], mv))
+    ey = _side_extents(cs[5], cs[6], cs[7], cs[8], cs[9], cs[12] + e0, cs[13] - e0, err, push, mv[_M_SDH], mv)
     return left - ey * ey
 
 
