@@ -226,47 +226,79 @@ def _side_step(p, v, t, w, al, ext, side, goal, tau, fz_lo, fz_hi, lim, h, km, d
 
 
 @njit(cache=True, fastmath=_FM)
-def _side_extents(p, v, t, w, al, hi_c, lo_c, err, push, d, mv):
-    """Largest excursion (m, >= 0) of one horizontal axis toward either side: per side, the
-    candidate period (its extreme, hi_c / lo_c), then the backup pushing away from that
-    side at ``push`` under the worst disturbance d (toward it) until the axis moves and
-    accelerates away. (p, v, t, w, al): the nominal state after the candidate period; the
-    model error ``err`` (m/s) is added to v toward each side. The disturbance adds
-    d tau^2 / 2 to the position and d tau to the velocity, tau counted from the start of the
-    candidate period. Both sides' rollouts run in one loop, so that the CPU overlaps their
-    independent chains; each is the same arithmetic as alone."""
+def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
+    """left - X^2 when that is < 0 already, else left - X^2 - Y^2, with X and Y (m, >= 0)
+    the largest excursions of the x and y axes toward either side: per axis and side, the
+    candidate period (its extreme in cs, _candidate's end state), then the backup pushing
+    away from that side at ``push`` under the worst disturbance (d_x, d_y) toward it until
+    the axis moves and accelerates away; the model error ``err`` (m/s) added to the speed
+    and ``e0`` (m) to the extreme toward each side. The disturbance adds d tau^2 / 2 to the
+    position and d tau to the velocity, tau counted from the start of the candidate period.
+    All four rollouts (two axes, two sides) run in one loop, so that the CPU overlaps their
+    independent chains, each the same arithmetic as alone; y's stop when x alone misses."""
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
-    e1 = hi_c + 0.5 * d * t0 * t0
-    e2 = -lo_c + 0.5 * d * t0 * t0
     fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
     q = push / fz_lo  # the smallest collective: the largest tilt
     goal1, goal2 = _tilt_of(-q, mv), _tilt_of(q, mv)
     lim = 0.5 * min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))  # half the headroom per axis
-    p1, v1, t1, w1, al1 = p, v + err, t, w, al
-    p2, v2, t2, w2, al2 = p, v - err, t, w, al
+    # x toward +x (1) and -x (2), y toward +y (3) and -y (4)
+    e1 = (cs[10] + e0) + 0.5 * d_x * t0 * t0
+    e2 = -(cs[11] - e0) + 0.5 * d_x * t0 * t0
+    e3 = (cs[12] + e0) + 0.5 * d_y * t0 * t0
+    e4 = -(cs[13] - e0) + 0.5 * d_y * t0 * t0
+    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3], cs[4]
+    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3], cs[4]
+    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8], cs[9]
+    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8], cs[9]
     tau = t0
-    vq1 = vq2 = 0.0
-    on1 = on2 = True
+    vq1 = vq2 = vq3 = vq4 = 0.0
+    on1 = on2 = on3 = on4 = True
+    left_x = 0.0
+    x_open = True  # x's rollouts not yet all done and counted
     for _ in range(_N_ROLL):
         tau += h
         if on1:
             p1, v1, t1, w1, al1, e1, vq1, done = _side_step(p1, v1, t1, w1, al1, e1, 1.0, goal1, tau, fz_lo,
-                                                            fz_hi, lim, h, km, d, mv)
+                                                            fz_hi, lim, h, km, d_x, mv)
             on1 = not done
         if on2:
             p2, v2, t2, w2, al2, e2, vq2, done = _side_step(p2, v2, t2, w2, al2, e2, -1.0, goal2, tau, fz_lo,
-                                                            fz_hi, lim, h, km, d, mv)
+                                                            fz_hi, lim, h, km, d_x, mv)
             on2 = not done
-        if not (on1 or on2):
+        if on3:
+            p3, v3, t3, w3, al3, e3, vq3, done = _side_step(p3, v3, t3, w3, al3, e3, 1.0, goal1, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d_y, mv)
+            on3 = not done
+        if on4:
+            p4, v4, t4, w4, al4, e4, vq4, done = _side_step(p4, v4, t4, w4, al4, e4, -1.0, goal2, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d_y, mv)
+            on4 = not done
+        if x_open and not (on1 or on2):
+            x_open = False
+            ex = max(max(0.0, e1), e2)
+            left_x = left - ex * ex
+            if left_x < 0.0:
+                return left_x
+        if not (on1 or on2 or on3 or on4):
             break
     # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
     if on1:
-        e1 = e1 + max(vq1, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+        e1 = e1 + max(vq1, 0.0) ** 2 / (2.0 * max(push - d_x, 1e-9))
     if on2:
-        e2 = e2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
-    return max(max(0.0, e1), e2)
+        e2 = e2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d_x, 1e-9))
+    if x_open:
+        ex = max(max(0.0, e1), e2)
+        left_x = left - ex * ex
+        if left_x < 0.0:
+            return left_x
+    if on3:
+        e3 = e3 + max(vq3, 0.0) ** 2 / (2.0 * max(push - d_y, 1e-9))
+    if on4:
+        e4 = e4 + max(vq4, 0.0) ** 2 / (2.0 * max(push - d_y, 1e-9))
+    ey = max(max(0.0, e3), e4)
+    return left_x - ey * ey
 
 
 
@@ -409,12 +441,7 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
     _candidate(st[_EX], st[_EVX], st[_TX], st[_WX], st[_EY], st[_EVY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
     err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]  # model error: speed, and over the period
-    ex = _side_extents(cs[0], cs[1], cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0, err, push, mv[_M_DA], mv)
-    left -= ex * ex
-    if left < 0.0:
-        return left
-    ey = _side_extents(cs[5], cs[6], cs[7], cs[8], cs[9], cs[12] + e0, cs[13] - e0, err, push, mv[_M_SDH], mv)
-    return left - ey * ey
+    return _sphere_left(cs, left, err, e0, push, mv[_M_DA], mv[_M_SDH], mv)
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
