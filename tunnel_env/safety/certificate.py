@@ -455,6 +455,15 @@ def _margin_z(uz, st, mv):
 
 
 _SPHERE_STAGE, _VERTICAL_STAGE, _WALLS_STAGE = 0, 1, 2
+# buf: [2], [3] the walls' excursions (_wall_margins); [_KNOWN:_KNOWN + 4] a command and
+# its stage margin as evaluated (_toward_backup), so the final check need not redo it.
+_KNOWN, _NBUF = 4, 8
+
+
+@njit(cache=True, inline="always")
+def _same(a, b):
+    """a and b are the same float, signs of zero included (nan: never)."""
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -472,7 +481,9 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
     backup (bx, by, bz) whose stage margin is >= need0, or >= 0 when the backup misses
     need0; 1 (the backup) when it misses both. ``m_agent``, ``m_backup``: the margins at
     the two ends. Regula falsi (Illinois) on the margin, which is close to linear along the
-    segment, to a bracket of BRACKET: the end returned was always tested certified."""
+    segment, to a bracket of BRACKET: the end returned was always tested certified.
+    buf[_KNOWN:_KNOWN + 4] <- the returned end's point, as evaluated, and its stage margin."""
+    buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3] = bx, by, bz, m_backup
     for need in (need0, 0.0):
         if m_backup >= need:
             a, fa = 0.0, min(m_agent - need, -1e-9)
@@ -481,10 +492,12 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
             while b - a > BRACKET:
                 x = b - fb * (b - a) / (fb - fa)
                 x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep shrinking
-                fx = _stage_margin(stage, (1 - x) * ux + x * bx, (1 - x) * uy + x * by,
-                                   (1 - x) * uz + x * bz, need, st, mv, cs, buf) - need
+                qx, qy, qz = (1 - x) * ux + x * bx, (1 - x) * uy + x * by, (1 - x) * uz + x * bz
+                mx = _stage_margin(stage, qx, qy, qz, need, st, mv, cs, buf)
+                fx = mx - need
                 if fx >= 0.0:
                     b, fb = x, fx
+                    buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3] = qx, qy, qz, mx
                     if side == 1:
                         fa *= 0.5
                     side = 1
@@ -553,6 +566,9 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     ux, uy, uz = a0[0] * lx, a0[1] * ly, a0[2] * lz
     m_sphere = np.inf
     moved = False
+    # The sphere's and the walls' margins at a command already evaluated (ks_*, kw_*: the
+    # command and its margin), for the final check below; nan: none.
+    ks_x = ks_y = ks_z = ks_m = kw_x = kw_y = kw_z = kw_m = np.nan
     # Each stage first looks for the action closest to the agent's that is certified with
     # a reserve of ``reserve_m`` (which absorbs one step of model error, so the next step's
     # backup stays certified), then without it; the step is uncertified if even the
@@ -564,6 +580,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     if radius > 0.0:
         r_res = (st[_RKEEP] ** 2 - max(st[_RKEEP] - res, 0.0) ** 2)  # the reserve in m^2
         m_sphere = _margin_sphere(ux, uy, uz, st, mv, cs, buf)
+        ks_x, ks_y, ks_z, ks_m = ux, uy, uz, m_sphere
         if m_sphere < r_res:
             ph = mv[_M_SPUSHH] / math.sqrt(2.0)
             ax_now, ay_now = g * math.tan(tx), g * math.tan(ty)
@@ -576,6 +593,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz, m_sphere, m_backup, r_res, st, mv, cs,
                                  buf)
             ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
+            ks_x, ks_y, ks_z, ks_m = buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3]
             moved = True
             m_sphere = m_backup  # the chosen point is certified exactly when the backup is
     # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
@@ -591,6 +609,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     # Horizontal: the walls, with the whole horizontal push (x released); the sign with
     # the larger margin.
     m_xy = np.inf if covered else _margin_xy(ux, uy, uz, st, mv, cs, buf)
+    kw_x, kw_y, kw_z, kw_m = ux, uy, uz, m_xy
     if m_xy < res:
         pw = mv[_M_BW] + mv[_M_DW]
         # Push away from the wall nearer to being hit with no lateral command: a choice that
@@ -609,14 +628,21 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
                     best, uz = m, cz
         lam = _toward_backup(_WALLS_STAGE, ux, uy, uz, nx, ny, uz, m_xy, best, res, st, mv, cs, buf)
         ux, uy = (1 - lam) * ux + lam * nx, (1 - lam) * uy + lam * ny
+        kw_x, kw_y, kw_z, kw_m = buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3]
         moved = True
     # The final action against every condition (a later stage may move an earlier one's).
     if covered:  # the sphere stage's action, certified there
         certified = inside
     elif moved:  # the final action against every condition (a later stage may move an earlier one's)
-        certified = (inside and _margin_z(uz, st, mv) >= 0.0
-                     and (radius <= 0.0 or _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0)
-                     and _margin_xy(ux, uy, uz, st, mv, cs, buf) >= 0.0)
+        # A margin already evaluated at this very command is not evaluated again, and the
+        # walls' is asked only for its sign (floor 0: the nearer wall's miss settles it).
+        certified = inside and _margin_z(uz, st, mv) >= 0.0
+        if certified and radius > 0.0:
+            same = _same(ux, ks_x) and _same(uy, ks_y) and _same(uz, ks_z)
+            certified = (ks_m if same else _margin_sphere(ux, uy, uz, st, mv, cs, buf)) >= 0.0
+        if certified:
+            same = _same(ux, kw_x) and _same(uy, kw_y) and _same(uz, kw_z)
+            certified = (kw_m if same else _margin_xy(ux, uy, uz, st, mv, cs, buf, 0.0)) >= 0.0
     else:  # the agent's action passed every stage with its reserve
         certified = inside
     if moved:
@@ -647,7 +673,7 @@ def filter_batch(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_
     certified (the applied action is certified at a state inside the model's
     assumptions); correction |applied - clipped action| (action units).
     """
-    st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
+    st, buf, cs, a0 = np.empty(_NST), np.empty(_NBUF), np.empty(14), np.empty(4)
     for i in range(obs.shape[0]):
         out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
             obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
@@ -658,6 +684,6 @@ def filter_batch_parallel(obs, actions, yaw_ref, oi, mv, out_action, out_interve
                           out_correction):
     """filter_batch over the cores (numba prange): the same per-row code."""
     for i in prange(obs.shape[0]):
-        st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
+        st, buf, cs, a0 = np.empty(_NST), np.empty(_NBUF), np.empty(14), np.empty(4)
         out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
             obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
