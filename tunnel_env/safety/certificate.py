@@ -679,11 +679,17 @@ def filter_batch(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_
             obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
 
 
+_BLOCK = 16  # rows per parallel work item
+
+
 @njit(cache=True, parallel=True)
 def filter_batch_parallel(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_certified,
                           out_correction):
-    """filter_batch over the cores (numba prange): the same per-row code."""
-    for i in prange(obs.shape[0]):
+    """filter_batch over the cores (numba prange): the same per-row code, in blocks of
+    _BLOCK rows that share their work vectors (one allocation per block, not per row)."""
+    n = obs.shape[0]
+    for blk in prange((n + _BLOCK - 1) // _BLOCK):
         st, buf, cs, a0 = np.empty(_NST), np.empty(_NBUF), np.empty(14), np.empty(4)
-        out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
-            obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
+        for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
+            out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
+                obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
