@@ -374,7 +374,7 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
                 km, d, mv)
             if done:
                 on1 = False
-                if lim1 - ext1 < floor:
+                if min(np.inf, lim1 - ext1) < floor:
                     buf[2 if s1 > 0.0 else 3] = ext1
                     return lim1 - ext1, np.nan
         if on2:
@@ -390,7 +390,7 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
     if on2:
         ext2 = ext2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
     buf[2 if s1 > 0.0 else 3] = ext1
-    if lim1 - ext1 < floor:
+    if min(np.inf, lim1 - ext1) < floor:
         return lim1 - ext1, np.nan
     buf[2 if s2 > 0.0 else 3] = ext2
     return lim1 - ext1, lim2 - ext2
@@ -408,7 +408,8 @@ def _margin_xy(ux, uy, uz, st, mv, cs, buf, floor=-np.inf):
     push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
     first = 1.0 if st[_PY] > 0.5 * (mv[_M_YLO] + mv[_M_YHI]) else -1.0
     m1, m2 = _wall_margins(cs, first, push, d, st[_CPSI], st[_SPSI], floor, mv, buf)
-    return m1 if m1 < floor else min(m1, m2)
+    m = min(np.inf, m1)  # as the sequential minimum had it (nan included)
+    return m if m < floor else min(m, m2)
 
 
 @njit(cache=True, fastmath=_FM)
