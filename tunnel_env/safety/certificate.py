@@ -100,7 +100,15 @@ def _vertical_margin(s, v, uz, lo, hi, d_lo, d_hi, b_lo, b_hi, mv):
 # ---- horizontal: the attitude loop rolled out ------------------------------------------
 @njit(cache=True, fastmath=_FM, inline="always")
 def _tilt_target(u, fz, mv):
-    return min(mv[_M_TLIM], max(-mv[_M_TLIM], math.atan(u / fz)))
+    return _tilt_of(u / fz, mv)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _tilt_of(q, mv):
+    """The tilt (rad) whose tangent is q, clipped to the tilt limit. Callers with two targets
+    from one collective divide once: a second division by the same number could become a
+    multiplication by its reciprocal (fastmath arcp) and move the target by an ulp."""
+    return min(mv[_M_TLIM], max(-mv[_M_TLIM], math.atan(q)))
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -201,35 +209,97 @@ def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, mv, cs):
     cs[10], cs[11], cs[12], cs[13] = hi_x, lo_x, hi_y, lo_y
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _side_step(p, v, t, w, al, ext, side, goal, tau, fz_lo, fz_hi, lim, h, km, d, mv):
+    """One step of one horizontal axis' backup pushing away from ``side`` (+1: +axis) with
+    its tilt toward ``goal``; ``tau``: the time at the step's end. Returns the new
+    (p, v, t, w, al, ext), vq and whether it only recedes from here."""
+    t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
+    tan_t = math.tan(t)
+    # the vertical command is the agent's: the worst collective at each instant
+    v += (fz_hi if side * t > 0.0 else fz_lo) * tan_t * h
+    p += v * h
+    ext = max(ext, side * p + 0.5 * d * tau * tau)
+    vq = side * v + d * tau
+    done = vq <= 0.0 and side * fz_lo * tan_t + d <= 0.0  # moving away and accelerating away
+    return p, v, t, w, al, ext, vq, done
+
+
 @njit(cache=True, fastmath=_FM)
-def _side_extent(p, v, t, w, al, hi_c, lo_c, side, push, d, mv):
-    """Largest excursion toward ``side`` (+1: +axis, -1: -axis) of one horizontal axis, in
-    units of side * position: the candidate period (its extreme, hi_c / lo_c), then the
-    backup pushing away from ``side`` at ``push`` under the worst disturbance d (toward
-    ``side``) until the axis moves and accelerates away. (p, v, t, w, al): the nominal state after
-    the candidate period. The disturbance adds d tau^2 / 2 to the position and d tau to the
-    velocity, tau counted from the start of the candidate period."""
+def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
+    """left - X^2 when that is < 0 already, else left - X^2 - Y^2, with X and Y (m, >= 0)
+    the largest excursions of the x and y axes toward either side: per axis and side, the
+    candidate period (its extreme in cs, _candidate's end state), then the backup pushing
+    away from that side at ``push`` under the worst disturbance (d_x, d_y) toward it until
+    the axis moves and accelerates away; the model error ``err`` (m/s) added to the speed
+    and ``e0`` (m) to the extreme toward each side. The disturbance adds d tau^2 / 2 to the
+    position and d tau to the velocity, tau counted from the start of the candidate period.
+    All four rollouts (two axes, two sides) run in one loop, so that the CPU overlaps their
+    independent chains, each the same arithmetic as alone; y's stop when x alone misses."""
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
-    ext = (hi_c if side > 0.0 else -lo_c) + 0.5 * d * t0 * t0
     fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
-    goal = _tilt_target(-side * push, fz_lo, mv)  # the smallest collective: the largest tilt
+    q = push / fz_lo  # the smallest collective: the largest tilt
+    goal1, goal2 = _tilt_of(-q, mv), _tilt_of(q, mv)
     lim = 0.5 * min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))  # half the headroom per axis
+    # x toward +x (1) and -x (2), y toward +y (3) and -y (4)
+    e1 = (cs[10] + e0) + 0.5 * d_x * t0 * t0
+    e2 = -(cs[11] - e0) + 0.5 * d_x * t0 * t0
+    e3 = (cs[12] + e0) + 0.5 * d_y * t0 * t0
+    e4 = -(cs[13] - e0) + 0.5 * d_y * t0 * t0
+    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3], cs[4]
+    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3], cs[4]
+    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8], cs[9]
+    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8], cs[9]
     tau = t0
+    vq1 = vq2 = vq3 = vq4 = 0.0
+    on1 = on2 = on3 = on4 = True
+    left_x = 0.0
+    x_open = True  # x's rollouts not yet all done and counted
     for _ in range(_N_ROLL):
-        t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
-        # the vertical command is the agent's: the worst collective at each instant
-        v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
-        p += v * h
         tau += h
-        q = side * p + 0.5 * d * tau * tau
-        ext = max(ext, q)
-        vq = side * v + d * tau
-        if vq <= 0.0 and side * fz_lo * math.tan(t) + d <= 0.0:
-            return ext  # moving away and accelerating away: it only recedes from here
+        if on1:
+            p1, v1, t1, w1, al1, e1, vq1, done = _side_step(p1, v1, t1, w1, al1, e1, 1.0, goal1, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d_x, mv)
+            on1 = not done
+        if on2:
+            p2, v2, t2, w2, al2, e2, vq2, done = _side_step(p2, v2, t2, w2, al2, e2, -1.0, goal2, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d_x, mv)
+            on2 = not done
+        if on3:
+            p3, v3, t3, w3, al3, e3, vq3, done = _side_step(p3, v3, t3, w3, al3, e3, 1.0, goal1, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d_y, mv)
+            on3 = not done
+        if on4:
+            p4, v4, t4, w4, al4, e4, vq4, done = _side_step(p4, v4, t4, w4, al4, e4, -1.0, goal2, tau, fz_lo,
+                                                            fz_hi, lim, h, km, d_y, mv)
+            on4 = not done
+        if x_open and not (on1 or on2):
+            x_open = False
+            ex = max(max(0.0, e1), e2)
+            left_x = left - ex * ex
+            if left_x < 0.0:
+                return left_x
+        if not (on1 or on2 or on3 or on4):
+            break
     # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
-    return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    if on1:
+        e1 = e1 + max(vq1, 0.0) ** 2 / (2.0 * max(push - d_x, 1e-9))
+    if on2:
+        e2 = e2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d_x, 1e-9))
+    if x_open:
+        ex = max(max(0.0, e1), e2)
+        left_x = left - ex * ex
+        if left_x < 0.0:
+            return left_x
+    if on3:
+        e3 = e3 + max(vq3, 0.0) ** 2 / (2.0 * max(push - d_y, 1e-9))
+    if on4:
+        e4 = e4 + max(vq4, 0.0) ** 2 / (2.0 * max(push - d_y, 1e-9))
+    ey = max(max(0.0, e3), e4)
+    return left_x - ey * ey
+
 
 
 # Per-env state the margins read (indices into a small work vector).
@@ -248,33 +318,82 @@ def _delivered(ux, uy, uz, cpsi, spsi, mv):
     return s * ux, s * uy, uz
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _wall_step(p, v, t, w, al, tx, wx, alx, ext, side, goal, tau, fz_lo, fz_hi, lim, cpsi, spsi, h, km, d, mv):
+    """One step of the wall backup toward ``side`` (+1: +y): the y tilt toward ``goal`` and
+    the x tilt back to level (the backup releases x), both sharing the mixer's headroom;
+    ``tau``: the time at the step's end, counted from the start of the candidate period.
+    Returns the new (p, v, t, w, al, tx, wx, alx, ext), vq and whether it only recedes from here."""
+    tx, wx, alx, t, w, al = _tilt_pair_step(tx, wx, alx, t, w, al, tx, t - goal, lim, cpsi, spsi, h, km, mv)
+    tan_t = math.tan(t)
+    # the vertical command is the agent's: the worst collective at each instant
+    v += (fz_hi if side * t > 0.0 else fz_lo) * tan_t * h
+    p += v * h
+    ext = max(ext, side * p + 0.5 * d * tau * tau)
+    vq = side * v + d * tau
+    done = vq <= 0.0 and side * fz_lo * tan_t + d <= 0.0  # moving away and accelerating away
+    return p, v, t, w, al, tx, wx, alx, ext, vq, done
+
+
 @njit(cache=True, fastmath=_FM)
-def _wall_extent(cs, side, push, d, cpsi, spsi, mv):
-    """The wall backup's excursion toward ``side`` (+1: +y): as _side_extent for y, with the
-    x tilt returning to level at the same time (the backup releases x), both axes sharing
-    the mixer's headroom. cs: the candidate period's end state (_candidate)."""
+def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
+    """Margins (m) to the wall limits of the wall backup toward ``first`` (the wall nearer
+    the vehicle) and toward the other side: per side, the largest excursion of y (the
+    candidate period's extreme, then the backup pushing away from that side at ``push``
+    under the worst disturbance d toward it, until y moves and accelerates away), with the
+    model error toward that side in speed and over the candidate period. cs: the candidate
+    period's end state (_candidate). Both rollouts run in one loop, so that the CPU
+    overlaps their independent chains; each is the same arithmetic as alone. The second
+    margin is nan when the first is below ``floor`` (not asked for: its rollout stops).
+    buf[2], buf[3] <- the excursions toward +y and -y (those computed)."""
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
-    p, v, t, w, al = cs[5], cs[6], cs[7], cs[8], cs[9]
-    tx, wx, alx = cs[2], cs[3], cs[4]
-    ext = (cs[12] if side > 0.0 else -cs[13]) + 0.5 * d * t0 * t0
+    err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
     fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
-    goal = _tilt_target(-side * push, fz_lo, mv)  # the smallest collective: the largest tilt
     lim = min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))
+    s1, s2 = first, -first
+    v1 = cs[6] + s1 * err
+    v2 = (v1 - s1 * err) + s2 * err  # as the sequential code had it: restored by subtraction
+    ext1 = ((cs[12] + s1 * e0) if s1 > 0.0 else -(cs[13] + s1 * e0)) + 0.5 * d * t0 * t0
+    ext2 = ((cs[12] + s2 * e0) if s2 > 0.0 else -(cs[13] + s2 * e0)) + 0.5 * d * t0 * t0
+    q = push / fz_lo  # the smallest collective: the largest tilt
+    goal1, goal2 = _tilt_of(-s1 * q, mv), _tilt_of(-s2 * q, mv)
+    p1, t1, w1, al1, tx1, wx1, alx1 = cs[5], cs[7], cs[8], cs[9], cs[2], cs[3], cs[4]
+    p2, t2, w2, al2, tx2, wx2, alx2 = p1, t1, w1, al1, tx1, wx1, alx1
+    lim1 = mv[_M_YHI] if s1 > 0.0 else -mv[_M_YLO]
+    lim2 = mv[_M_YHI] if s2 > 0.0 else -mv[_M_YLO]
     tau = t0
-    vq = 0.0
+    vq1 = vq2 = 0.0
+    on1 = on2 = True
     for _ in range(_N_ROLL):
-        tx, wx, alx, t, w, al = _tilt_pair_step(tx, wx, alx, t, w, al, tx, t - goal, lim, cpsi, spsi, h, km, mv)
-        # the vertical command is the agent's: the worst collective at each instant
-        v += (fz_hi if side * t > 0.0 else fz_lo) * math.tan(t) * h
-        p += v * h
         tau += h
-        ext = max(ext, side * p + 0.5 * d * tau * tau)
-        vq = side * v + d * tau
-        if vq <= 0.0 and side * fz_lo * math.tan(t) + d <= 0.0:
-            return ext  # moving away and accelerating away: it only recedes from here
-    return ext + max(vq, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+        if on1:
+            p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, vq1, done = _wall_step(
+                p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, s1, goal1, tau, fz_lo, fz_hi, lim, cpsi, spsi, h,
+                km, d, mv)
+            if done:
+                on1 = False
+                if min(np.inf, lim1 - ext1) < floor:
+                    buf[2 if s1 > 0.0 else 3] = ext1
+                    return lim1 - ext1, np.nan
+        if on2:
+            p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, vq2, done = _wall_step(
+                p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, s2, goal2, tau, fz_lo, fz_hi, lim, cpsi, spsi, h,
+                km, d, mv)
+            on2 = not done
+        if not (on1 or on2):
+            break
+    # not at rest by the horizon (a weak brake): the tilt has settled, the rest is closed form
+    if on1:
+        ext1 = ext1 + max(vq1, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    if on2:
+        ext2 = ext2 + max(vq2, 0.0) ** 2 / (2.0 * max(push - d, 1e-9))
+    buf[2 if s1 > 0.0 else 3] = ext1
+    if min(np.inf, lim1 - ext1) < floor:
+        return lim1 - ext1, np.nan
+    buf[2 if s2 > 0.0 else 3] = ext2
+    return lim1 - ext1, lim2 - ext2
 
 
 @njit(cache=True, fastmath=_FM)
@@ -286,23 +405,11 @@ def _margin_xy(ux, uy, uz, st, mv, cs, buf, floor=-np.inf):
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
-    err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]
     push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
     first = 1.0 if st[_PY] > 0.5 * (mv[_M_YLO] + mv[_M_YHI]) else -1.0
-    m = np.inf
-    for k in range(2):
-        side = first if k == 0 else -first
-        # the model error toward this side, in speed and over the candidate period
-        cs[6] += side * err
-        cs[12 if side > 0.0 else 13] += side * e0
-        ext = _wall_extent(cs, side, push, d, st[_CPSI], st[_SPSI], mv)
-        cs[6] -= side * err
-        cs[12 if side > 0.0 else 13] -= side * e0
-        buf[2 if side > 0.0 else 3] = ext
-        m = min(m, (mv[_M_YHI] if side > 0.0 else -mv[_M_YLO]) - ext)
-        if m < floor:
-            return m
-    return m
+    m1, m2 = _wall_margins(cs, first, push, d, st[_CPSI], st[_SPSI], floor, mv, buf)
+    m = min(np.inf, m1)  # as the sequential minimum had it (nan included)
+    return m if m < floor else min(m, m2)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -335,18 +442,7 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
     _candidate(st[_EX], st[_EVX], st[_TX], st[_WX], st[_EY], st[_EVY], st[_TY], st[_WY], dx, dy,
                mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
     err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]  # model error: speed, and over the period
-    ex = 0.0
-    for side in (1.0, -1.0):
-        ex = max(ex, _side_extent(cs[0], cs[1] + side * err, cs[2], cs[3], cs[4], cs[10] + e0, cs[11] - e0,
-                                  side, push, mv[_M_DA], mv))
-    left -= ex * ex
-    if left < 0.0:
-        return left
-    ey = 0.0
-    for side in (1.0, -1.0):
-        ey = max(ey, _side_extent(cs[5], cs[6] + side * err, cs[7], cs[8], cs[9], cs[12] + e0, cs[13] - e0,
-                                  side, push, mv[_M_SDH], mv))
-    return left - ey * ey
+    return _sphere_left(cs, left, err, e0, push, mv[_M_DA], mv[_M_SDH], mv)
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -360,6 +456,15 @@ def _margin_z(uz, st, mv):
 
 
 _SPHERE_STAGE, _VERTICAL_STAGE, _WALLS_STAGE = 0, 1, 2
+# buf: [2], [3] the walls' excursions (_wall_margins); [_KNOWN:_KNOWN + 4] a command and
+# its stage margin as evaluated (_toward_backup), so the final check need not redo it.
+_KNOWN, _NBUF = 4, 8
+
+
+@njit(cache=True, inline="always")
+def _same(a, b):
+    """a and b are the same float, signs of zero included (nan: never)."""
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -377,7 +482,9 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
     backup (bx, by, bz) whose stage margin is >= need0, or >= 0 when the backup misses
     need0; 1 (the backup) when it misses both. ``m_agent``, ``m_backup``: the margins at
     the two ends. Regula falsi (Illinois) on the margin, which is close to linear along the
-    segment, to a bracket of BRACKET: the end returned was always tested certified."""
+    segment, to a bracket of BRACKET: the end returned was always tested certified.
+    buf[_KNOWN:_KNOWN + 4] <- the returned end's point, as evaluated, and its stage margin."""
+    buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3] = bx, by, bz, m_backup
     for need in (need0, 0.0):
         if m_backup >= need:
             a, fa = 0.0, min(m_agent - need, -1e-9)
@@ -386,10 +493,12 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
             while b - a > BRACKET:
                 x = b - fb * (b - a) / (fb - fa)
                 x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep shrinking
-                fx = _stage_margin(stage, (1 - x) * ux + x * bx, (1 - x) * uy + x * by,
-                                   (1 - x) * uz + x * bz, need, st, mv, cs, buf) - need
+                qx, qy, qz = (1 - x) * ux + x * bx, (1 - x) * uy + x * by, (1 - x) * uz + x * bz
+                mx = _stage_margin(stage, qx, qy, qz, need, st, mv, cs, buf)
+                fx = mx - need
                 if fx >= 0.0:
                     b, fb = x, fx
+                    buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3] = qx, qy, qz, mx
                     if side == 1:
                         fa *= 0.5
                     side = 1
@@ -458,6 +567,9 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     ux, uy, uz = a0[0] * lx, a0[1] * ly, a0[2] * lz
     m_sphere = np.inf
     moved = False
+    # The sphere's and the walls' margins at a command already evaluated (ks_*, kw_*: the
+    # command and its margin), for the final check below; nan: none.
+    ks_x = ks_y = ks_z = ks_m = kw_x = kw_y = kw_z = kw_m = np.nan
     # Each stage first looks for the action closest to the agent's that is certified with
     # a reserve of ``reserve_m`` (which absorbs one step of model error, so the next step's
     # backup stays certified), then without it; the step is uncertified if even the
@@ -469,6 +581,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     if radius > 0.0:
         r_res = (st[_RKEEP] ** 2 - max(st[_RKEEP] - res, 0.0) ** 2)  # the reserve in m^2
         m_sphere = _margin_sphere(ux, uy, uz, st, mv, cs, buf)
+        ks_x, ks_y, ks_z, ks_m = ux, uy, uz, m_sphere
         if m_sphere < r_res:
             ph = mv[_M_SPUSHH] / math.sqrt(2.0)
             ax_now, ay_now = g * math.tan(tx), g * math.tan(ty)
@@ -481,6 +594,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             lam = _toward_backup(_SPHERE_STAGE, ux, uy, uz, sbx, sby, sbz, m_sphere, m_backup, r_res, st, mv, cs,
                                  buf)
             ux, uy, uz = (1 - lam) * ux + lam * sbx, (1 - lam) * uy + lam * sby, (1 - lam) * uz + lam * sbz
+            ks_x, ks_y, ks_z, ks_m = buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3]
             moved = True
             m_sphere = m_backup  # the chosen point is certified exactly when the backup is
     # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
@@ -496,6 +610,7 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     # Horizontal: the walls, with the whole horizontal push (x released); the sign with
     # the larger margin.
     m_xy = np.inf if covered else _margin_xy(ux, uy, uz, st, mv, cs, buf)
+    kw_x, kw_y, kw_z, kw_m = ux, uy, uz, m_xy
     if m_xy < res:
         pw = mv[_M_BW] + mv[_M_DW]
         # Push away from the wall nearer to being hit with no lateral command: a choice that
@@ -514,14 +629,21 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
                     best, uz = m, cz
         lam = _toward_backup(_WALLS_STAGE, ux, uy, uz, nx, ny, uz, m_xy, best, res, st, mv, cs, buf)
         ux, uy = (1 - lam) * ux + lam * nx, (1 - lam) * uy + lam * ny
+        kw_x, kw_y, kw_z, kw_m = buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3]
         moved = True
     # The final action against every condition (a later stage may move an earlier one's).
     if covered:  # the sphere stage's action, certified there
         certified = inside
     elif moved:  # the final action against every condition (a later stage may move an earlier one's)
-        certified = (inside and _margin_z(uz, st, mv) >= 0.0
-                     and (radius <= 0.0 or _margin_sphere(ux, uy, uz, st, mv, cs, buf) >= 0.0)
-                     and _margin_xy(ux, uy, uz, st, mv, cs, buf) >= 0.0)
+        # A margin already evaluated at this very command is not evaluated again, and the
+        # walls' is asked only for its sign (floor 0: the nearer wall's miss settles it).
+        certified = inside and _margin_z(uz, st, mv) >= 0.0
+        if certified and radius > 0.0:
+            same = _same(ux, ks_x) and _same(uy, ks_y) and _same(uz, ks_z)
+            certified = (ks_m if same else _margin_sphere(ux, uy, uz, st, mv, cs, buf)) >= 0.0
+        if certified:
+            same = _same(ux, kw_x) and _same(uy, kw_y) and _same(uz, kw_z)
+            certified = (kw_m if same else _margin_xy(ux, uy, uz, st, mv, cs, buf, 0.0)) >= 0.0
     else:  # the agent's action passed every stage with its reserve
         certified = inside
     if moved:
@@ -552,17 +674,23 @@ def filter_batch(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_
     certified (the applied action is certified at a state inside the model's
     assumptions); correction |applied - clipped action| (action units).
     """
-    st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
+    st, buf, cs, a0 = np.empty(_NST), np.empty(_NBUF), np.empty(14), np.empty(4)
     for i in range(obs.shape[0]):
         out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
             obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
 
 
+_BLOCK = 16  # rows per parallel work item
+
+
 @njit(cache=True, parallel=True)
 def filter_batch_parallel(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_certified,
                           out_correction):
-    """filter_batch over the cores (numba prange): the same per-row code."""
-    for i in prange(obs.shape[0]):
-        st, buf, cs, a0 = np.empty(_NST), np.empty(4), np.empty(14), np.empty(4)
-        out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
-            obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
+    """filter_batch over the cores (numba prange): the same per-row code, in blocks of
+    _BLOCK rows that share their work vectors (one allocation per block, not per row)."""
+    n = obs.shape[0]
+    for blk in prange((n + _BLOCK - 1) // _BLOCK):
+        st, buf, cs, a0 = np.empty(_NST), np.empty(_NBUF), np.empty(14), np.empty(4)
+        for i in range(blk * _BLOCK, min(n, (blk + 1) * _BLOCK)):
+            out_intervened[i], out_certified[i], out_correction[i] = _filter_one(
+                obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
