@@ -65,13 +65,24 @@ def _cell(row: dict | None, field: str) -> str:
     return f"{iqm:.3g} [{lo:.3g}, {hi:.3g}]"
 
 
+def median_seed(episodes: list[dict]) -> tuple[int, dict[int, float]]:
+    """The training seed whose mean return over the evaluation seeds is the median of the
+    seeds' (the lower middle for an even count): the one docs/training.md ships."""
+    by_seed: dict[int, list[float]] = {}
+    for r in episodes:
+        by_seed.setdefault(int(r["train_seed"]), []).append(float(r["return"]))
+    means = {k: sum(v) / len(v) for k, v in sorted(by_seed.items())}
+    order = sorted(means, key=lambda k: (means[k], k))
+    return order[(len(order) - 1) // 2], means
+
+
 def table(out: Path) -> str:
     lines = []
     for task, case in TASKS.items():
         cols = COLUMNS[case]
         lines += [f"**{case.replace('case', 'Case ').replace('1', 'I').replace('3', 'III')}** ({task})", "",
-                  "| row | " + " | ".join(h for _, h in cols) + " | violating episodes | train x eval seeds |",
-                  "|---|" + "---|" * (len(cols) + 2)]
+                  "| row | " + " | ".join(h for _, h in cols) + " | violating episodes | train x eval seeds | median seed |",
+                  "|---|" + "---|" * (len(cols) + 3)]
         for label, _, _ in ROWS:
             folder = out / _slug(label, task)
             if not (folder / "learned_aggregate.csv").is_file():
@@ -84,7 +95,8 @@ def table(out: Path) -> str:
             bad = sum((r[bad_key] == "False") if case == "case1" else (r[bad_key] == "True") for r in eps)
             any_row = next(iter(agg.values()))
             lines.append(f"| {label} | " + " | ".join(_cell(agg.get(f), f) for f, _ in cols)
-                         + f" | {bad}/{len(eps)} | {any_row['n_train_seeds']} x {any_row['n_eval_seeds']} |")
+                         + f" | {bad}/{len(eps)} | {any_row['n_train_seeds']} x {any_row['n_eval_seeds']} "
+                         f"| {median_seed(eps)[0]} |")
         lines.append("")
     return "\n".join(lines)
 
