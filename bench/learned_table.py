@@ -41,9 +41,11 @@ def _slug(label: str, task: str) -> str:
     return f"{task}_" + label.replace("+", "_plus_").replace(" ", "_").replace("(", "").replace(")", "")
 
 
-def run_rows(runs: Path, out: Path, seeds: int, workers: int | None) -> None:
+def run_rows(runs: Path, out: Path, seeds: int, workers: int | None, only: list[str] | None) -> None:
     for task in TASKS:
         for label, suffix, shield in ROWS:
+            if only and _slug(label, task) not in only:
+                continue
             sweep = runs / f"{task}_{suffix}"
             if not sweep.is_dir():
                 print(f"skipped {label} ({task}): no {sweep}", file=sys.stderr)
@@ -61,8 +63,9 @@ def run_rows(runs: Path, out: Path, seeds: int, workers: int | None) -> None:
 def _cell(row: dict | None, field: str) -> str:
     if row is None:
         return ""
-    iqm, lo, hi = (float(row[k]) for k in ("iqm", "ci95_low", "ci95_high"))
-    return f"{iqm:.3g} [{lo:.3g}, {hi:.3g}]"
+    vals = [float(row[k]) for k in ("iqm", "ci95_low", "ci95_high")]
+    fmt = "{:.0f}" if max(abs(v) for v in vals) >= 100 else "{:.3g}"
+    return "{} [{}, {}]".format(*(fmt.format(v) for v in vals))
 
 
 def median_seed(episodes: list[dict]) -> tuple[int, dict[int, float]]:
@@ -108,9 +111,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20, help="evaluation seeds per training seed")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--table-only", action="store_true")
+    ap.add_argument("--only", nargs="+", default=None, metavar="ROW",
+                    help="aggregate only these rows (folder names under --out, e.g. bounding_ppo)")
     args = ap.parse_args()
     if not args.table_only:
-        run_rows(args.runs, args.out, args.seeds, args.workers)
+        run_rows(args.runs, args.out, args.seeds, args.workers, args.only)
     text = table(args.out)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table.md").write_text(text + "\n")
