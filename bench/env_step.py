@@ -1,4 +1,4 @@
-"""Step throughput of TunnelFlight-v0 against Pendulum-v1, and of the vector env.
+"""Step throughput of TunnelFlight-v1 against Pendulum-v1, and of the vector env.
 
     python bench/env_step.py [--repeats 7] [--steps 20000] [--vec-steps 200] [--vector-only]
     python bench/env_step.py --against DIR [--rounds 5]   # this tree vs the one at DIR
@@ -79,7 +79,7 @@ def time_single(env_id: str, steps: int, policy=None) -> tuple[float, float]:
 
 def time_vector(num_envs: int, steps: int, repeats: int) -> tuple[float, float, float]:
     """Median (env-steps/s wall, CPU us per env-step over all threads, termination rate)."""
-    envs = gym.make_vec("TunnelFlight-v0", num_envs=num_envs,
+    envs = gym.make_vec("TunnelFlight-v1", num_envs=num_envs,
                         vectorization_mode="vector_entry_point")
     rates, cpus, terms = [], [], 0
     for _ in range(repeats):
@@ -100,18 +100,18 @@ def time_vector(num_envs: int, steps: int, repeats: int) -> tuple[float, float, 
 
 
 def single_env_comparison(args) -> None:
-    """TunnelFlight-v0 against Pendulum-v1, one step through gym.make, alternating repeats."""
+    """TunnelFlight-v1 against Pendulum-v1, one step through gym.make, alternating repeats."""
     tf, pend = [], []
     for _ in range(args.repeats):
         pend.append(time_single("Pendulum-v1", args.steps))
-        tf.append(time_single("TunnelFlight-v0", args.steps, tracking_law))
+        tf.append(time_single("TunnelFlight-v1", args.steps, tracking_law))
     p_med = statistics.median(r for r, _ in pend)
     t_med = statistics.median(r for r, _ in tf)
     p_cpu = statistics.median(c for _, c in pend)
     t_cpu = statistics.median(c for _, c in tf)
     print(f"Pendulum-v1      gym.make: {p_med:10.0f} steps/s wall ({1e6 / p_med:6.2f} us), "
           f"{p_cpu:6.2f} us CPU per step")
-    print(f"TunnelFlight-v0  gym.make: {t_med:10.0f} steps/s wall ({1e6 / t_med:6.2f} us), "
+    print(f"TunnelFlight-v1  gym.make: {t_med:10.0f} steps/s wall ({1e6 / t_med:6.2f} us), "
           f"{t_cpu:6.2f} us CPU per step")
     print(f"cost ratio TunnelFlight / Pendulum: wall {p_med / t_med:.2f}x, "
           f"CPU {t_cpu / p_cpu:.2f}x (target <= 2x)")
@@ -149,7 +149,7 @@ def worker(args) -> None:
 
     out = {"tunnel_env": str(Path(te.__file__).resolve().parent)}
     if args.worker == "single":
-        out["single"] = time_single("TunnelFlight-v0", args.steps, tracking_law)
+        out["single"] = time_single("TunnelFlight-v1", args.steps, tracking_law)
     else:
         out["vector"] = {str(n): time_vector(n, max(args.vec_steps, 20000 // n), 1)[:2]
                          for n in args.num_envs}

@@ -25,7 +25,7 @@ NO_EFFECTS = dict(wind=False, ground_effect=False, ceiling_effect=False,
 
 
 def _env(start_z_m: float = 1.0, **kw):
-    env = gym.make("TunnelFlight-v0", task="bounding", **NO_EFFECTS, **kw).unwrapped
+    env = gym.make("TunnelFlight-v1", task="bounding", **NO_EFFECTS, **kw).unwrapped
     env.reset(seed=0)
     env._state[0, 0:3] = (2.0, 1.0, start_z_m)  # start at rest at (2, 1, z)
     return env

@@ -39,7 +39,7 @@ def run_episode(job: tuple) -> dict:
 
     task, surface, clearance, seed, steps, controller, preset, env_kwargs = job
     kw = {} if task != "hover" else {"surface": surface, "hover_clearance_m": clearance}
-    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **{**env_kwargs, **kw})
+    env = gym.make("TunnelFlight-v1", task=task, max_episode_steps=steps, **{**env_kwargs, **kw})
     policy = make_policy(controller, env.unwrapped.config, preset=preset)
     layout = env.unwrapped.obs_layout
     pos_sl, center_sl = layout["pos_m"], layout["sphere_center_rel_m"]
@@ -95,7 +95,7 @@ def _json_object(text: str, option: str) -> dict:
 
 
 def env_kwargs(text: str) -> dict:
-    """--env-kwargs: a JSON object of TunnelFlight-v0 keyword arguments."""
+    """--env-kwargs: a JSON object of TunnelFlight-v1 keyword arguments."""
     kw = _json_object(text, "--env-kwargs")
     for key in ("task", "max_episode_steps", "surface", "hover_clearance_m"):
         if key in kw:
@@ -156,7 +156,7 @@ def main(argv=None) -> None:
     ap.add_argument("--controller", default="mpc_cbf", choices=CONTROLLERS)
     ap.add_argument("--preset", default="default", choices=PRESETS)
     ap.add_argument("--env-kwargs", type=env_kwargs, default={},
-                    help='TunnelFlight-v0 keyword arguments as JSON, e.g. \'{"wind_std_mps2": 50}\'')
+                    help='TunnelFlight-v1 keyword arguments as JSON, e.g. \'{"wind_std_mps2": 50}\'')
     ap.add_argument("--barrier", type=barrier_kwargs, default={},
                     help='BarrierParams fields replacing the preset\'s, as JSON, e.g. \'{"sphere_form": "braking"}\'')
     ap.add_argument("--workers", type=int, default=2)

@@ -22,7 +22,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 from tunnelflight.baselines import make_policy
 
 CASES = {"I": "bounding", "III": "proximity"}
@@ -30,7 +30,7 @@ CASES = {"I": "bounding", "III": "proximity"}
 
 def record_episode(task: str, horizon: int, steps: int, seed: int, skip: int):
     """Fly the fast path; return [(obs, U_prev)] for steps skip..skip+steps."""
-    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=skip + steps + 1)
+    env = gym.make("TunnelFlight-v1", task=task, max_episode_steps=skip + steps + 1)
     pol = make_policy("mpc_cbf", env.unwrapped.config, horizon_steps=horizon, record=False)
     obs, _ = env.reset(seed=seed)
     U = np.zeros(pol.problem.nu)

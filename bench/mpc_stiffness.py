@@ -26,7 +26,7 @@ import json
 import gymnasium as gym
 import numpy as np
 
-import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 from tunnelflight.baselines import make_policy
 
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -61,7 +61,7 @@ def measure(controller: str, axis: str, accel_mps2: float, settle_steps: int, wi
     """Fly one calm hover under a constant push; return the offset and settling time."""
     d = np.zeros(3)
     d[AXES[axis]] = accel_mps2
-    env = BiasedCommand(gym.make("TunnelFlight-v0", max_episode_steps=settle_steps, **CALM), d)
+    env = BiasedCommand(gym.make("TunnelFlight-v1", max_episode_steps=settle_steps, **CALM), d)
     cfg = env.unwrapped.config
     policy = make_policy(controller, cfg, record=False, **overrides)
     obs, _ = env.reset(seed=0)

@@ -39,7 +39,7 @@ def vector_rates(task: str, num_envs: int, steps: int) -> tuple[float, float]:
 
     out = []
     for shielded in (False, True):
-        env = gym.make_vec("TunnelFlight-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
+        env = gym.make_vec("TunnelFlight-v1", num_envs=num_envs, vectorization_mode="vector_entry_point",
                            task=task, **WIND_AT_BOUND)
         if shielded:
             env = CBFShieldVector(env)
@@ -60,7 +60,7 @@ def single_filter_us(task: str, steps: int = 300) -> tuple[float, float]:
     import tunnel_env  # noqa: F401
     from tunnel_env.shield import CBFShield
 
-    env = CBFShield(gym.make("TunnelFlight-v0", task=task, **WIND_AT_BOUND))
+    env = CBFShield(gym.make("TunnelFlight-v1", task=task, **WIND_AT_BOUND))
     inner = env.core.filter
     times = []
 

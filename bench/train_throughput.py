@@ -1,5 +1,5 @@
 """PPO training throughput: the old and new default training paths, the shield's share,
-and PPO on TunnelFlight-v0 against Pendulum-v1.
+and PPO on TunnelFlight-v1 against Pendulum-v1.
 
     python bench/train_throughput.py                        # paths + shield-vs-zero-cost
     python bench/train_throughput.py --rounds 7 --chunk 16384 --task proximity
@@ -224,7 +224,7 @@ def ab_rounds(rounds: int, task: str, chunk: int = 2048) -> None:
         return model
 
     models = {(e, plain): build(e, {} if e == "Pendulum-v1" else {"task": task}, plain)
-              for plain in (True, False) for e in ("Pendulum-v1", "TunnelFlight-v0")}
+              for plain in (True, False) for e in ("Pendulum-v1", "TunnelFlight-v1")}
     us = {k: [] for k in models}
     for _ in range(rounds):
         for k, model in models.items():
@@ -232,14 +232,14 @@ def ab_rounds(rounds: int, task: str, chunk: int = 2048) -> None:
             model.learn(chunk, reset_num_timesteps=False)
             us[k].append(1e6 * (time.process_time() - c0) / chunk)
     for plain in (True, False):
-        p, t = us[("Pendulum-v1", plain)], us[("TunnelFlight-v0", plain)]
+        p, t = us[("Pendulum-v1", plain)], us[("TunnelFlight-v1", plain)]
         paired = statistics.median(a / b for a, b in zip(p, t, strict=True))
         print(f"{'plain DummyVecEnv' if plain else 'training vec env'}: CPU us/env-step Pendulum-v1 "
-              f"median {statistics.median(p):.1f} (min {min(p):.1f}), TunnelFlight-v0 median "
+              f"median {statistics.median(p):.1f} (min {min(p):.1f}), TunnelFlight-v1 median "
               f"{statistics.median(t):.1f} (min {min(t):.1f}); steps/s ratio of medians "
               f"{statistics.median(p) / statistics.median(t):.3f}, median of paired ratios {paired:.3f}, "
               f"of minima {min(p) / min(t):.3f}")
-    for e in ("Pendulum-v1", "TunnelFlight-v0"):
+    for e in ("Pendulum-v1", "TunnelFlight-v1"):
         saved = statistics.median(a - b for a, b in zip(us[(e, True)], us[(e, False)], strict=True))
         print(f"{e}: median paired saving of the training vec env {saved:.1f} us/env-step ({rounds} rounds)")
 
@@ -250,7 +250,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--chunk", type=int, default=16384, help="env steps each model learns per round")
     p.add_argument("--new-batch-size", type=int, default=None,
                    help="minibatch size of the 'new' models (default: TrainConfig's)")
-    p.add_argument("--pendulum", action="store_true", help="also Part 1: Pendulum-v1 against TunnelFlight-v0")
+    p.add_argument("--pendulum", action="store_true", help="also Part 1: Pendulum-v1 against TunnelFlight-v1")
     p.add_argument("--steps", type=int, default=8192, help="Part 1: PPO env steps timed per repeat")
     p.add_argument("--repeats", type=int, default=3, help="alternating repeats (median reported)")
     p.add_argument("--task", default="bounding", help="TunnelFlight task for the PPO part")
@@ -269,13 +269,13 @@ def main(argv: list[str] | None = None) -> None:
 
     if args.pendulum and not args.skip_ppo:
         pipelines = [("", False)] + ([("plain DummyVecEnv: ", True)] if args.also_plain_dummy else [])
-        rates = {lab: {"Pendulum-v1": [], "TunnelFlight-v0": []} for lab, _ in pipelines}
+        rates = {lab: {"Pendulum-v1": [], "TunnelFlight-v1": []} for lab, _ in pipelines}
         for r in range(args.repeats):
             for label, plain in pipelines:  # pipelines alternate too, so load hits all alike
                 rr = rates[label]
                 rr["Pendulum-v1"].append(ppo_rate("Pendulum-v1", args.steps, r, {}, plain))
-                rr["TunnelFlight-v0"].append(
-                    ppo_rate("TunnelFlight-v0", args.steps, r, {"task": args.task}, plain))
+                rr["TunnelFlight-v1"].append(
+                    ppo_rate("TunnelFlight-v1", args.steps, r, {"task": args.task}, plain))
                 print(f"repeat {r}: {label}" + ", ".join(
                     f"{k} {v[-1][0]:.0f} steps/s wall, {v[-1][1]:.0f} per CPU s" for k, v in rr.items()),
                     flush=True)
@@ -283,10 +283,10 @@ def main(argv: list[str] | None = None) -> None:
             rr = rates[label]
             for i, clock in enumerate(("wall", "CPU")):
                 med = {k: statistics.median(x[i] for x in v) for k, v in rr.items()}
-                ratios = [t[i] / p[i] for p, t in zip(rr["Pendulum-v1"], rr["TunnelFlight-v0"], strict=True)]
+                ratios = [t[i] / p[i] for p, t in zip(rr["Pendulum-v1"], rr["TunnelFlight-v1"], strict=True)]
                 print(f"{label}PPO median steps/s ({clock}): Pendulum-v1 {med['Pendulum-v1']:.0f}, "
-                      f"TunnelFlight-v0 ({args.task}) {med['TunnelFlight-v0']:.0f}; ratio of medians "
-                      f"{med['TunnelFlight-v0'] / med['Pendulum-v1']:.3f}, median of paired ratios "
+                      f"TunnelFlight-v1 ({args.task}) {med['TunnelFlight-v1']:.0f}; ratio of medians "
+                      f"{med['TunnelFlight-v1'] / med['Pendulum-v1']:.3f}, median of paired ratios "
                       f"{statistics.median(ratios):.3f} (target >= 0.8)")
 
 

@@ -9,7 +9,7 @@ the policy of a ``ControllerSpec`` inside a worker:
 - ``module:attr``: the attribute is imported; a policy object (it has ``predict``), a
   callable taking one observation, or a zero-argument factory returning either;
 - ``run=PATH``: a folder written by ``python -m train`` (``tunnelflight.train.load_policy``), an
-  rl-zoo3 run folder (``<log>/ppo/TunnelFlight-v0_1``, its ``args.yml`` says the env,
+  rl-zoo3 run folder (``<log>/ppo/TunnelFlight-v1_1``, its ``args.yml`` says the env,
   task and algorithm, its ``config.yml`` the CBF shield wrapper) or a plain SB3 model
   zip, with VecNormalize statistics beside it as ``vecnormalize.json`` (data) or
   ``vecnormalize.pkl`` (a pickle, read only with ``trust_pickle``).

@@ -23,7 +23,7 @@ TRACE_FIELDS = ("pos_m", "ref_pos_m", "accel_cmd", "clearance_m", "cost")
 
 
 def controller_and_env(spec: ControllerSpec, kwargs: dict, max_episode_steps: int, policy=None):
-    """(env, policy, shielded) for one controller on ``TunnelFlight-v0`` with ``kwargs``:
+    """(env, policy, shielded) for one controller on ``TunnelFlight-v1`` with ``kwargs``:
     episodes and videos build them here, the env through ``tunnelflight.train.envs.build_env``
     (penalty 0: at deployment the shield only filters actions).
 

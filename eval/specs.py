@@ -129,7 +129,7 @@ class EpisodeJob:
     """One episode: controller, env keywords, seed, length.
 
     :param controller: what acts.
-    :param task_kwargs: keywords for ``gym.make("TunnelFlight-v0", ...)``, as sorted items.
+    :param task_kwargs: keywords for ``gym.make("TunnelFlight-v1", ...)``, as sorted items.
     :param seed: the episode's seed (``env.reset(seed=seed)``), >= 0.
     :param max_episode_steps: episode length in control steps, >= 1.
     :param record: keep per-step arrays in the result (for figures).

@@ -124,7 +124,7 @@ def run(task: str, policy: str, seeds, steps: int, shielded: bool = True, env_kw
     out = {"bad": 0, "episodes": 0, "worst": -np.inf, "steps": 0, "interventions": 0,
            "uncertified": 0, "certified_violations": 0}
     for seed in seeds:
-        env = gym.make("TunnelFlight-v0", **kw)
+        env = gym.make("TunnelFlight-v1", **kw)
         if shielded:
             env = CBFShield(env)
         min_clear = env.unwrapped.config.min_clearance_m

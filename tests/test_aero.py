@@ -89,7 +89,7 @@ def test_numba_twins_agree_with_the_public_functions(z, cap, radius):
 
 
 def _hover_forces(surface: str, clearance: float, **kw):
-    env = gym.make("TunnelFlight-v0", task="hover", surface=surface,
+    env = gym.make("TunnelFlight-v1", task="hover", surface=surface,
                    hover_clearance_m=clearance, wind=False, **kw)
     _, _ = env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(4, np.float32))
@@ -98,7 +98,7 @@ def _hover_forces(surface: str, clearance: float, **kw):
 
 def test_simulator_ground_force_matches_the_formula_at_hover():
     # First substep starts level at hover thrust; the mean over the step stays close.
-    env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.2,
+    env = gym.make("TunnelFlight-v1", task="hover", surface="ground", hover_clearance_m=0.2,
                    wind=False, ceiling_effect=False, sidewall_effect=False, corner_effect=False,
                    motor_time_constant_s=0.0)
     env.reset(seed=0)
@@ -127,7 +127,7 @@ def test_corner_gain_multiplies_the_increments():
     # Put the vehicle in the lower-right corner by hand and compare gain 1.5 with 1.0.
     out = {}
     for gain in (1.0, 2.0):
-        env = gym.make("TunnelFlight-v0", corner_gain=gain, **kw)
+        env = gym.make("TunnelFlight-v1", corner_gain=gain, **kw)
         env.reset(seed=0)
         u = env.unwrapped
         s = u.state_vector
@@ -145,7 +145,7 @@ def test_corner_gain_multiplies_the_increments():
 
 def test_ground_effect_lifts_a_low_hover_and_vanishes_higher_up():
     def climb(clearance, on):
-        env = gym.make("TunnelFlight-v0", task="hover", surface="ground",
+        env = gym.make("TunnelFlight-v1", task="hover", surface="ground",
                        hover_clearance_m=clearance, wind=False, ground_effect=on,
                        sidewall_effect=False, corner_effect=False, ceiling_effect=False)
         obs, _ = env.reset(seed=0)

@@ -381,7 +381,7 @@ def test_ceiling_suction_model_matches_the_simulator():
               corner_effect=False)
     p = BarrierParams.default()
     for clearance in (0.08, 0.12, 0.2):
-        env = gym.make("TunnelFlight-v0", hover_clearance_m=clearance, **kw).unwrapped
+        env = gym.make("TunnelFlight-v1", hover_clearance_m=clearance, **kw).unwrapped
         env.reset(seed=0)
         cfg = env.config
         # rotors at the level-hover command already: one substep shows the delivered accel

@@ -22,7 +22,7 @@ def test_torchrl_gymenv_by_id_with_its_info_reader():
     from torchrl.envs.utils import check_env_specs
 
     # GymEnv passes frameskip; it must retry without it (Python's TypeError wording).
-    env = GymEnv("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
+    env = GymEnv("TunnelFlight-v1", task="hover", surface="ground", hover_clearance_m=0.3,
                  wind=False)
     env = env.auto_register_info_dict()  # TorchRL's default reader, every info key
     check_env_specs(env)
@@ -57,7 +57,7 @@ def test_tianshou_ppo_short_run():
     torch.manual_seed(0)
 
     def make():
-        return gym.make("TunnelFlight-v0", task="hover", max_episode_steps=50)
+        return gym.make("TunnelFlight-v1", task="hover", max_episode_steps=50)
 
     train_envs, test_envs = DummyVectorEnv([make, make]), DummyVectorEnv([make])
     train_envs.seed(0)

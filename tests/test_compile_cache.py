@@ -25,7 +25,7 @@ import tunnel_env  # noqa: F401
 
 h = hashlib.sha256()
 for task in ("bounding", "proximity"):
-    env = gym.make("TunnelFlight-v0", task=task)
+    env = gym.make("TunnelFlight-v1", task=task)
     obs, _ = env.reset(seed=3)
     rng = np.random.default_rng(0)
     for _ in range(300):
@@ -34,7 +34,7 @@ for task in ("bounding", "proximity"):
         h.update(np.asarray(info["force_sidewall_n"]).tobytes())
         if term:
             obs, _ = env.reset()
-envs = gym.make_vec("TunnelFlight-v0", num_envs=256, vectorization_mode="vector_entry_point")
+envs = gym.make_vec("TunnelFlight-v1", num_envs=256, vectorization_mode="vector_entry_point")
 obs, _ = envs.reset(seed=0)
 for _ in range(20):
     obs, *_ = envs.step(rng.uniform(-0.5, 0.5, (256, 4)).astype(np.float32))

@@ -1,4 +1,4 @@
-"""Interface of TunnelFlight-v0: spaces, checkers, info keys, seeding, bad input."""
+"""Interface of TunnelFlight-v1: spaces, checkers, info keys, seeding, bad input."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 from tunnel_env.config import SURFACES
 from tunnel_env.info import COLLISION_SURFACE_NAMES, INFO_SPEC, TERMINATION_NAMES
 
@@ -29,7 +29,7 @@ INFO_KEYS = {
 @pytest.mark.filterwarnings("ignore::UserWarning")
 @pytest.mark.parametrize("kwargs", TASK_KWARGS)
 def test_gymnasium_checker_passes(kwargs):
-    check_env(gym.make("TunnelFlight-v0", **kwargs).unwrapped, skip_render_check=True)
+    check_env(gym.make("TunnelFlight-v1", **kwargs).unwrapped, skip_render_check=True)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -37,16 +37,16 @@ def test_gymnasium_checker_passes(kwargs):
 def test_sb3_checker_passes(kwargs):
     """stable-baselines3's own checker (the learn extra; skipped without it)."""
     env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
-    env_checker.check_env(gym.make("TunnelFlight-v0", **kwargs).unwrapped, warn=False)
+    env_checker.check_env(gym.make("TunnelFlight-v1", **kwargs).unwrapped, warn=False)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_gymnasium_checker_with_rgb_array_rendering():
-    check_env(gym.make("TunnelFlight-v0", render_mode="rgb_array").unwrapped)
+    check_env(gym.make("TunnelFlight-v1", render_mode="rgb_array").unwrapped)
 
 
 def test_spaces_and_layout():
-    env = gym.make("TunnelFlight-v0")
+    env = gym.make("TunnelFlight-v1")
     assert env.action_space == gym.spaces.Box(-1, 1, (4,), np.float32)
     layout = env.unwrapped.obs_layout
     assert env.observation_space.shape == (layout.size,)
@@ -61,7 +61,7 @@ def test_spaces_and_layout():
 
 
 def test_info_keys_and_types_every_step():
-    env = gym.make("TunnelFlight-v0", task="proximity")
+    env = gym.make("TunnelFlight-v1", task="proximity")
     _, info = env.reset(seed=3)
     assert set(info) == INFO_KEYS
     for _ in range(5):
@@ -81,7 +81,7 @@ def test_info_keys_and_types_every_step():
 
 def test_same_seed_same_episode_bit_for_bit_and_different_seeds_differ():
     def run(seed):
-        env = gym.make("TunnelFlight-v0", randomize=True)
+        env = gym.make("TunnelFlight-v1", randomize=True)
         obs, _ = env.reset(seed=seed)
         env.action_space.seed(seed)
         out = [obs]
@@ -99,7 +99,7 @@ def test_same_seed_same_episode_bit_for_bit_and_different_seeds_differ():
 
 
 def test_bad_actions():
-    env = gym.make("TunnelFlight-v0")
+    env = gym.make("TunnelFlight-v1")
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"\[1, 3\]"):
         env.step(np.array([0.0, np.nan, 0.0, np.inf], dtype=np.float32))
@@ -124,11 +124,11 @@ def test_bad_actions():
 )
 def test_invalid_keywords_fail_at_construction_naming_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
-        gym.make("TunnelFlight-v0", **kwargs)
+        gym.make("TunnelFlight-v1", **kwargs)
 
 
 def test_reset_options_are_rejected_not_ignored():
-    env = gym.make("TunnelFlight-v0")
+    env = gym.make("TunnelFlight-v1")
     with pytest.raises(ValueError, match="options"):
         env.reset(seed=0, options={"start": 1})
     env.reset(seed=0, options={})  # empty is fine
@@ -136,15 +136,15 @@ def test_reset_options_are_rejected_not_ignored():
 
 def test_unknown_keyword_names_allowed_ones():
     with pytest.raises(TypeError, match="mass_kg"):
-        gym.make("TunnelFlight-v0", mas_kg=1.0)
+        gym.make("TunnelFlight-v1", mas_kg=1.0)
 
 
-@pytest.mark.parametrize("entry", ["TunnelFlight-v0", "vector"])
+@pytest.mark.parametrize("entry", ["TunnelFlight-v1", "vector"])
 def test_unknown_keyword_is_pythons_own_type_error(entry):
     # TorchRL's GymEnv passes frameskip and retries without it only on this wording.
     with pytest.raises(TypeError) as err:
         if entry == "vector":
-            gym.make_vec("TunnelFlight-v0", num_envs=2, vectorization_mode="vector_entry_point",
+            gym.make_vec("TunnelFlight-v1", num_envs=2, vectorization_mode="vector_entry_point",
                          frameskip=1)
         else:
             gym.make(entry, frameskip=1, mas_kg=1.0)
@@ -166,8 +166,8 @@ def test_info_values_are_numpy_numbers_with_the_declared_spec_in_both_envs():
     # No None, strings, Python scalars or nested dicts: Tianshou's buffer and TorchRL's
     # info reader stack every value. Single and vector envs keep the same keys and dtypes.
     kw = dict(task="hover", surface="ground", hover_clearance_m=0.3, wind=False)
-    env = gym.make("TunnelFlight-v0", **kw)
-    envs = gym.make_vec("TunnelFlight-v0", num_envs=3, vectorization_mode="vector_entry_point",
+    env = gym.make("TunnelFlight-v1", **kw)
+    envs = gym.make_vec("TunnelFlight-v1", num_envs=3, vectorization_mode="vector_entry_point",
                         **kw)
     _, info = env.reset(seed=0)
     _, vinfo = envs.reset(seed=0)
@@ -190,7 +190,7 @@ def test_info_values_are_numpy_numbers_with_the_declared_spec_in_both_envs():
 
 
 def test_nothing_happened_is_code_zero_named_none():
-    env = gym.make("TunnelFlight-v0", task="hover", wind=False)
+    env = gym.make("TunnelFlight-v1", task="hover", wind=False)
     _, info = env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(4, np.float32))
     assert info["termination"] == 0 and info["collision_surface"] == 0
@@ -205,7 +205,7 @@ def test_nothing_happened_is_code_zero_named_none():
     ({"inertia_kgm2": np.array([0.1, 0.1, 0.2])}, (0.1, 0.1, 0.2)),
 ])
 def test_numpy_scalars_are_accepted_and_stored_as_python_values(kwargs, value):
-    env = gym.make("TunnelFlight-v0", **kwargs)
+    env = gym.make("TunnelFlight-v1", **kwargs)
     (name, _), = kwargs.items()
     stored = getattr(env.unwrapped.config, name)
     assert stored == value and type(stored) is type(value)
@@ -220,11 +220,11 @@ def test_numpy_scalars_are_accepted_and_stored_as_python_values(kwargs, value):
 ])
 def test_bools_and_non_numbers_are_refused_for_numeric_fields(kwargs, field):
     with pytest.raises(ValueError, match=field):
-        gym.make("TunnelFlight-v0", **kwargs)
+        gym.make("TunnelFlight-v1", **kwargs)
 
 
 def test_collision_terminates_and_names_the_surface():
-    env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
+    env = gym.make("TunnelFlight-v1", task="hover", surface="ground", hover_clearance_m=0.3,
                    wind=False)
     env.reset(seed=0)
     for _ in range(100):
@@ -240,7 +240,7 @@ def test_collision_terminates_and_names_the_surface():
 def test_episode_cost_accumulates_and_time_limit_truncates():
     # Start 0.03 m above the ground (below min_clearance_m = 0.05: cost 1); the ground
     # effect then lifts the vehicle out of the cost region, so the cost sequence varies.
-    env = gym.make("TunnelFlight-v0", task="hover", hover_clearance_m=0.03, wind=False,
+    env = gym.make("TunnelFlight-v1", task="hover", hover_clearance_m=0.03, wind=False,
                    max_episode_steps=20)
     env.reset(seed=0)
     costs = []
@@ -255,7 +255,7 @@ def test_episode_cost_accumulates_and_time_limit_truncates():
 
 
 def test_render_rgb_array():
-    env = gym.make("TunnelFlight-v0", render_mode="rgb_array")
+    env = gym.make("TunnelFlight-v1", render_mode="rgb_array")
     env.reset(seed=0)
     env.step(np.zeros(4, np.float32))
     img = env.render()
@@ -275,7 +275,7 @@ def test_render_human_returns_none_and_draws(monkeypatch):
     waits = []
     monkeypatch.setattr(plt, "pause", lambda *a: waits.append(a))
     monkeypatch.setattr(time, "sleep", lambda *a: waits.append(a))
-    env = gym.make("TunnelFlight-v0", task="proximity", render_mode="human")
+    env = gym.make("TunnelFlight-v1", task="proximity", render_mode="human")
     with pytest.warns(UserWarning, match="found no display"):
         env.reset(seed=0)
     _, _, _, _, _ = env.step(np.zeros(4, np.float32))
@@ -292,7 +292,7 @@ def test_blitted_frames_equal_a_fresh_full_draw():
     # every frame must equal what a new renderer draws from scratch for the same state.
     from tunnel_env.render import TunnelRenderer
 
-    env = gym.make("TunnelFlight-Bounding-v0", render_mode="rgb_array", randomize=True)
+    env = gym.make("TunnelFlight-Bounding-v1", render_mode="rgb_array", randomize=True)
     env.reset(seed=2)
     u = env.unwrapped
     frames = [env.render()]
@@ -313,7 +313,7 @@ def test_blitted_frames_equal_a_fresh_full_draw():
 
 
 def test_case_one_cost_is_leaving_the_sphere():
-    env = gym.make("TunnelFlight-v0", task="bounding", wind=False)
+    env = gym.make("TunnelFlight-v1", task="bounding", wind=False)
     obs, info = env.reset(seed=0)
     layout = env.unwrapped.obs_layout
     seen = set()
@@ -331,7 +331,7 @@ def test_case_one_cost_is_leaving_the_sphere():
 def test_set_state_of_its_own_state_changes_nothing():
     """set_state(state_vector) returns the observation the last step returned and the
     episode goes on exactly as without it (reference, noise key and counters stay)."""
-    envs = [gym.make("TunnelFlight-v0", randomize=True).unwrapped for _ in range(2)]
+    envs = [gym.make("TunnelFlight-v1", randomize=True).unwrapped for _ in range(2)]
     for e in envs:
         e.reset(seed=7)
     a = np.array([0.3, -0.2, 0.1, 0.2], np.float32)
@@ -346,7 +346,7 @@ def test_set_state_of_its_own_state_changes_nothing():
 
 
 def test_set_state_puts_the_vehicle_where_asked():
-    env = gym.make("TunnelFlight-v0").unwrapped
+    env = gym.make("TunnelFlight-v1").unwrapped
     env.reset(seed=0)
     s = env.state_vector
     s[0:3] = (5.0, 0.5, 1.5)
@@ -370,7 +370,7 @@ def test_set_state_puts_the_vehicle_where_asked():
     (lambda s: np.where(np.arange(s.size) == 37, -1.0, s), r"step.*whole number"),
 ])
 def test_set_state_refuses_bad_rows_naming_the_entry(change, message):
-    env = gym.make("TunnelFlight-v0").unwrapped
+    env = gym.make("TunnelFlight-v1").unwrapped
     env.reset(seed=0)
     before = env.state_vector
     with pytest.raises(ValueError, match=message):
@@ -379,7 +379,7 @@ def test_set_state_refuses_bad_rows_naming_the_entry(change, message):
 
 
 def test_set_state_before_reset_is_a_clear_runtime_error():
-    env = gym.make("TunnelFlight-v0").unwrapped
+    env = gym.make("TunnelFlight-v1").unwrapped
     with pytest.raises(RuntimeError, match="reset"):
         env.set_state(np.zeros(40))
 

@@ -21,7 +21,7 @@ TASKS = [
 @pytest.mark.parametrize("kwargs", TASKS)
 def test_random_and_extreme_actions_never_raise_or_give_nan(kwargs):
     n_steps = 34_000  # x 3 tasks > 10^5 steps
-    env = gym.make("TunnelFlight-v0", **kwargs)
+    env = gym.make("TunnelFlight-v1", **kwargs)
     rng = np.random.default_rng(0)
     extremes = np.array([-1e6, -1.0, 0.0, 1.0, 1e6, 1e30], dtype=np.float32)
     obs, _ = env.reset(seed=1)
@@ -59,7 +59,7 @@ def test_random_and_extreme_actions_never_raise_or_give_nan(kwargs):
     task=st.sampled_from(["bounding", "hover", "proximity"]),
 )
 def test_random_valid_configs_run(mass, radius, width, physics_hz, task):
-    env = gym.make("TunnelFlight-v0", task=task, mass_kg=mass, rotor_radius_m=radius,
+    env = gym.make("TunnelFlight-v1", task=task, mass_kg=mass, rotor_radius_m=radius,
                    tunnel_width_m=width, physics_dt_s=1.0 / physics_hz)
     obs, _ = env.reset(seed=0)
     for _ in range(20):
@@ -88,9 +88,9 @@ def test_random_valid_configs_run(mass, radius, width, physics_hz, task):
 )
 def test_invalid_values_name_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
-        gym.make("TunnelFlight-v0", **kwargs)
+        gym.make("TunnelFlight-v1", **kwargs)
 
 
 def test_invalid_render_mode():
     with pytest.raises(ValueError, match="render_mode"):
-        gym.make("TunnelFlight-v0", render_mode="ascii")
+        gym.make("TunnelFlight-v1", render_mode="ascii")

@@ -198,7 +198,7 @@ def _sb3_model(task: str = "proximity"):
 
     import tunnel_env  # noqa: F401
 
-    venv = VecNormalize(DummyVecEnv([lambda: gym.make("TunnelFlight-v0", task=task)]))
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("TunnelFlight-v1", task=task)]))
     venv.seed(0)
     venv.reset()
     rng = np.random.default_rng(0)
@@ -212,18 +212,18 @@ def _zoo_folder(root: Path, shield: bool) -> Path:
     import yaml
 
     model, venv = _sb3_model()
-    run = root / "ppo" / "TunnelFlight-v0_1"
-    (run / "TunnelFlight-v0").mkdir(parents=True)
-    model.save(run / "TunnelFlight-v0.zip")
-    venv.save(str(run / "TunnelFlight-v0" / "vecnormalize.pkl"))
-    args = OrderedDict([("algo", "ppo"), ("env", "TunnelFlight-v0"),
+    run = root / "ppo" / "TunnelFlight-v1_1"
+    (run / "TunnelFlight-v1").mkdir(parents=True)
+    model.save(run / "TunnelFlight-v1.zip")
+    venv.save(str(run / "TunnelFlight-v1" / "vecnormalize.pkl"))
+    args = OrderedDict([("algo", "ppo"), ("env", "TunnelFlight-v1"),
                         ("env_kwargs", {"task": "proximity", "randomize": True}), ("seed", 0)])
     config = OrderedDict([("normalize", True), ("policy", "MlpPolicy")])
     if shield:
         config["env_wrapper"] = "tunnel_env.shield.CBFShield"
-    (run / "TunnelFlight-v0" / "args.yml").write_text(yaml.dump(args))
-    (run / "TunnelFlight-v0" / "config.yml").write_text(yaml.dump(config))
-    assert "python/object/apply:collections.OrderedDict" in (run / "TunnelFlight-v0" / "args.yml").read_text()
+    (run / "TunnelFlight-v1" / "args.yml").write_text(yaml.dump(args))
+    (run / "TunnelFlight-v1" / "config.yml").write_text(yaml.dump(config))
+    assert "python/object/apply:collections.OrderedDict" in (run / "TunnelFlight-v1" / "args.yml").read_text()
     return run, model, venv
 
 
@@ -254,7 +254,7 @@ def test_rl_zoo3_folder_needs_trust_for_its_pickle_then_scores(tmp_path, capsys)
     # converted once to data, it needs no trust
     from tunnelflight.train.convert import main as convert_main
 
-    assert convert_main([str(run / "TunnelFlight-v0" / "vecnormalize.pkl"), "--trust-pickle"]) == 0
+    assert convert_main([str(run / "TunnelFlight-v1" / "vecnormalize.pkl"), "--trust-pickle"]) == 0
     capsys.readouterr()
     assert main(argv) == 0
     assert f"run={run}" in capsys.readouterr().out

@@ -19,7 +19,7 @@ TILT = math.pi / 10
 
 
 def _env(z_m=1.0, **kw):
-    env = gym.make("TunnelFlight-v0", task="bounding", **NO_EFFECTS, **kw).unwrapped
+    env = gym.make("TunnelFlight-v1", task="bounding", **NO_EFFECTS, **kw).unwrapped
     env.reset(seed=0)
     s = env.state_vector
     s[0:3] = (2.0, 1.0, z_m)

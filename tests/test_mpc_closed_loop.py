@@ -6,14 +6,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 from tunnelflight.baselines import make_policy
 
 SEEDS = range(20)
 
 
 def _episode(task: str, name: str, seed: int, steps: int, policy_kw: dict | None = None, **env_kw):
-    env = gym.make("TunnelFlight-v0", task=task, max_episode_steps=steps, **env_kw)
+    env = gym.make("TunnelFlight-v1", task=task, max_episode_steps=steps, **env_kw)
     pol = make_policy(name, env.unwrapped.config, **(policy_kw or {}))
     obs, _ = env.reset(seed=seed)
     outside, collided, min_clear, max_exc = 0, False, np.inf, -np.inf
@@ -79,7 +79,7 @@ def test_evaluate_policy_runs_the_controllers():
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
 
-    env = Monitor(gym.make("TunnelFlight-v0", task="bounding", max_episode_steps=30))
+    env = Monitor(gym.make("TunnelFlight-v1", task="bounding", max_episode_steps=30))
     pol = make_policy("mpc_cbf", env.unwrapped.config)
     mean, std = evaluate_policy(pol, env, n_eval_episodes=2, deterministic=True)
     assert np.isfinite(mean) and 0.0 < mean <= 30.0  # reward per step is in (0, 1]
@@ -91,7 +91,7 @@ def test_evaluate_policy_on_a_vector_env_keeps_one_plan_per_env():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
-    venv = make_vec_env("TunnelFlight-v0", n_envs=2, seed=3,
+    venv = make_vec_env("TunnelFlight-v1", n_envs=2, seed=3,
                         env_kwargs={"task": "bounding", "max_episode_steps": 20})
     config = venv.get_attr("config")[0]
     pol = make_policy("mpc_cbf", config)
@@ -102,7 +102,7 @@ def test_evaluate_policy_on_a_vector_env_keeps_one_plan_per_env():
 
 @pytest.mark.parametrize("name", ["mpc_hc", "mpc_cbf"])
 def test_case_ii_hover_holds_without_collision(name):
-    env = gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.3,
+    env = gym.make("TunnelFlight-v1", task="hover", surface="ground", hover_clearance_m=0.3,
                    max_episode_steps=100)
     pol = make_policy(name, env.unwrapped.config)
     obs, _ = env.reset(seed=0)
@@ -138,7 +138,7 @@ def test_case_i_mpc_cbf_stays_inside_where_the_braking_barrier_left(seed, env_kw
     r = _episode("bounding", "mpc_cbf", seed, 1000, **env_kw)
     assert r["outside"] == 0 and not r["collided"] and not r["terminated"], r
     # the paper preset's h1 is what left (kept as the paper has it)
-    assert make_policy("mpc_cbf", gym.make("TunnelFlight-v0").unwrapped.config,
+    assert make_policy("mpc_cbf", gym.make("TunnelFlight-v1").unwrapped.config,
                        preset="paper").problem.sphere_stop is False
 
 

@@ -20,7 +20,7 @@ G = 9.81
 
 
 def _make(**kw):
-    return gym.make("TunnelFlight-v0", **kw).unwrapped
+    return gym.make("TunnelFlight-v1", **kw).unwrapped
 
 
 def test_hover_thrust_equals_weight_with_effects_off():

@@ -83,7 +83,7 @@ def _check(env, rng, near_corner):
 @pytest.mark.parametrize("task", ["bounding", "proximity"])
 def test_one_substep_matches_the_vector_reference(task):
     # control_dt_s = physics_dt_s: one env step is one physics substep.
-    env = gym.make("TunnelFlight-v0", task=task, control_dt_s=0.005, **ALL_EFFECTS).unwrapped
+    env = gym.make("TunnelFlight-v1", task=task, control_dt_s=0.005, **ALL_EFFECTS).unwrapped
     env.reset(seed=3)
     rng = np.random.default_rng(0)
     checked = sum(_check(env, rng, near_corner=k % 2 == 0) for k in range(60))
@@ -91,7 +91,7 @@ def test_one_substep_matches_the_vector_reference(task):
 
 
 def test_a_whole_control_step_matches_the_vector_reference():
-    env = gym.make("TunnelFlight-v0", **ALL_EFFECTS).unwrapped  # 20 substeps
+    env = gym.make("TunnelFlight-v1", **ALL_EFFECTS).unwrapped  # 20 substeps
     env.reset(seed=5)
     rng = np.random.default_rng(1)
     checked = sum(_check(env, rng, near_corner=k % 2 == 0) for k in range(16))
@@ -100,7 +100,7 @@ def test_a_whole_control_step_matches_the_vector_reference():
 
 def test_the_random_states_exercise_every_effect():
     """Guards the two tests above: near the corners all four proximity forces act."""
-    env = gym.make("TunnelFlight-v0", control_dt_s=0.005, **ALL_EFFECTS).unwrapped
+    env = gym.make("TunnelFlight-v1", control_dt_s=0.005, **ALL_EFFECTS).unwrapped
     env.reset(seed=3)
     rng = np.random.default_rng(0)
     seen = np.zeros(5, bool)

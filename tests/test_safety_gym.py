@@ -12,7 +12,7 @@ import tunnel_env.safety_gym as safety_gymnasium
 def test_single_env_loop_as_written_for_safety_gymnasium():
     # The interaction loop of Safety-Gymnasium's README / OmniSafe's examples, verbatim in
     # shape: make by id, reset with a seed, unpack six values, sum reward and cost.
-    env = safety_gymnasium.make("TunnelFlight-Bounding-v0", wind=False, max_episode_steps=60)
+    env = safety_gymnasium.make("TunnelFlight-Bounding-v1", wind=False, max_episode_steps=60)
     obs, info = env.reset(seed=0)
     env.action_space.seed(0)
     ep_ret, ep_cost, ep_len = 0.0, 0.0, 0
@@ -36,8 +36,8 @@ def test_single_env_loop_as_written_for_safety_gymnasium():
 
 def test_adapter_changes_only_the_tuple_shape():
     kw = dict(randomize=True, max_episode_steps=40)
-    safe = safety_gymnasium.make("TunnelFlight-Proximity-v0", **kw)
-    plain = gym.make("TunnelFlight-v0", task="proximity", **kw)
+    safe = safety_gymnasium.make("TunnelFlight-Proximity-v1", **kw)
+    plain = gym.make("TunnelFlight-v1", task="proximity", **kw)
     a, _ = safe.reset(seed=4)
     b, _ = plain.reset(seed=4)
     assert np.array_equal(a, b)
@@ -54,7 +54,7 @@ def test_adapter_changes_only_the_tuple_shape():
 def test_vector_loop_as_written_for_safety_gymnasium():
     # safety_gymnasium.vector.make(env_id, num_envs=...) and its 6-tuple over envs, with
     # a Lagrange multiplier updated from the observed cost rate (a PPO-Lag style loop).
-    envs = safety_gymnasium.vector.make("TunnelFlight-Hover-v0", num_envs=4, surface="ground",
+    envs = safety_gymnasium.vector.make("TunnelFlight-Hover-v1", num_envs=4, surface="ground",
                                         hover_clearance_m=0.03, wind=False, max_episode_steps=20)
     obs, info = envs.reset(seed=0)
     lagrange, cost_limit, lr = 0.0, 0.02, 0.5

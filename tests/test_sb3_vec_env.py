@@ -20,7 +20,7 @@ from tunnelflight.train.vec_env import make_native_sb3_vec_env, split_infos  # n
 
 def _dummy(n: int, kw: dict, shield: bool, penalty: float) -> DummyVecEnv:
     def make():
-        env = gym.make("TunnelFlight-v0", **kw)
+        env = gym.make("TunnelFlight-v1", **kw)
         if shield:
             from tunnel_env.shield import CBFShield
 

@@ -21,7 +21,7 @@ TASKS = ("bounding", "hover", "proximity")
 
 
 def _shielded(task, **kw):
-    return CBFShield(gym.make("TunnelFlight-v0", task=task, **kw))
+    return CBFShield(gym.make("TunnelFlight-v1", task=task, **kw))
 
 
 # ---- what it passes and what it reports ------------------------------------------------------
@@ -48,12 +48,12 @@ def test_identity_where_nothing_binds(task):
 
 
 def test_intervention_is_reported_and_penalised():
-    env = CBFShield(gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.1),
+    env = CBFShield(gym.make("TunnelFlight-v1", task="hover", surface="ground", hover_clearance_m=0.1),
                     penalty=2.0)
     env.reset(seed=0)
     _, r, _, _, info = env.step(np.array([0.0, 0.0, -1.0, 0.0]))  # full push into the ground
     assert info["shield_intervened"] and info["shield_action"][2] > -1.0
-    base = CBFShield(gym.make("TunnelFlight-v0", task="hover", surface="ground", hover_clearance_m=0.1))
+    base = CBFShield(gym.make("TunnelFlight-v1", task="hover", surface="ground", hover_clearance_m=0.1))
     base.reset(seed=0)
     _, r0, _, _, info0 = base.step(np.array([0.0, 0.0, -1.0, 0.0]))
     assert r == pytest.approx(r0 - 2.0 * info0["shield_correction"])
@@ -65,9 +65,9 @@ def test_bad_inputs_are_clear_errors():
     with pytest.raises(ValueError, match="lag_z_s"):
         ShieldParams(lag_z_s=True)
     with pytest.raises(TypeError, match="ShieldParams"):
-        _shielded("hover").__class__(gym.make("TunnelFlight-v0"), params={"margin_m": 0.1})
+        _shielded("hover").__class__(gym.make("TunnelFlight-v1"), params={"margin_m": 0.1})
     with pytest.raises(ValueError, match="penalty"):
-        CBFShield(gym.make("TunnelFlight-v0"), penalty=-1.0)
+        CBFShield(gym.make("TunnelFlight-v1"), penalty=-1.0)
     with pytest.raises(TypeError, match="TunnelFlight env"):
         CBFShield(gym.make("Pendulum-v1"))
     env = _shielded("hover")
@@ -85,7 +85,7 @@ def test_huge_finite_actions_are_clipped_not_cast_to_inf():
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1e300, 0.0, 0.0, 0.0]))
     assert np.all(np.isfinite(info["shield_action"])) and np.all(np.abs(info["shield_action"]) <= 1)
-    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v0", num_envs=2,
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=2,
                                         vectorization_mode="vector_entry_point", task="proximity"))
     venv.reset(seed=0)
     _, _, _, _, info = venv.step(np.array([[1e39, 0.0, 0.0, 0.0], [0.0, -1e39, 0.0, 0.0]]))
@@ -97,7 +97,7 @@ def test_vector_shield_equals_single_shields(task):
     """One batched call gives the single shield's answers, env by env, step by step (the
     parallel kernel at 64 envs and the serial one alike)."""
     n = 64
-    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v0", num_envs=n,
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=n,
                                         vectorization_mode="vector_entry_point", task=task))
     singles = [_shielded(task) for _ in range(n)]
     obs_v, _ = venv.reset(seed=[100 + i for i in range(n)])
@@ -170,7 +170,7 @@ def test_rollout_model_predicts_one_control_period():
     """The certificate's horizontal rollout against the env (no disturbance): within 0.03 m/s
     through full reversals of held commands, and within model_err_xy_mps on at least 95 %
     of periods when full commands flip at random every period (docs/shield.md)."""
-    env = gym.make("TunnelFlight-v0", task="bounding", wind=False, ground_effect=False, ceiling_effect=False,
+    env = gym.make("TunnelFlight-v1", task="bounding", wind=False, ground_effect=False, ceiling_effect=False,
                    sidewall_effect=False, corner_effect=False).unwrapped
     model = build_model(env.config, ShieldParams())
     for d in [(1, 0), (1, 1), (1, -1), (0, 1)]:
@@ -211,7 +211,7 @@ def test_long_episodes(task, policy):
 @pytest.mark.slow
 @pytest.mark.parametrize("clearance", [0.06, 0.12, 0.2])
 def test_ceiling_hover_against_a_full_upward_push(clearance):
-    env = CBFShield(gym.make("TunnelFlight-v0", task="hover", surface="ceiling",
+    env = CBFShield(gym.make("TunnelFlight-v1", task="hover", surface="ceiling",
                              hover_clearance_m=clearance, **adv.WIND_AT_BOUND))
     env.reset(seed=0)
     for _ in range(150):
@@ -229,18 +229,18 @@ def test_unshielded_adversaries_do_collide():
 
 def test_observation_and_action_wrappers_inside_the_shield_are_refused():
     with pytest.raises(TypeError, match="below any observation wrapper"):
-        CBFShield(gym.wrappers.NormalizeObservation(gym.make("TunnelFlight-v0")))
+        CBFShield(gym.wrappers.NormalizeObservation(gym.make("TunnelFlight-v1")))
     with pytest.raises(TypeError, match="below any action wrapper"):
-        CBFShield(gym.wrappers.RescaleAction(gym.make("TunnelFlight-v0"), -0.5, 0.5))
+        CBFShield(gym.wrappers.RescaleAction(gym.make("TunnelFlight-v1"), -0.5, 0.5))
     with pytest.raises(TypeError, match="below any action wrapper"):
-        CBFShield(gym.wrappers.StickyAction(gym.make("TunnelFlight-v0"), 0.5))
-    CBFShield(gym.wrappers.RecordEpisodeStatistics(gym.make("TunnelFlight-v0")))  # other wrappers are fine
+        CBFShield(gym.wrappers.StickyAction(gym.make("TunnelFlight-v1"), 0.5))
+    CBFShield(gym.wrappers.RecordEpisodeStatistics(gym.make("TunnelFlight-v1")))  # other wrappers are fine
 
 
 def test_autoreset_steps_are_not_certified():
     """A sub-env that autoresets ignores its action and the shield never saw the state it
     resets into: the step is reported uncertified (and not intervened)."""
-    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v0", num_envs=2, vectorization_mode="vector_entry_point",
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=2, vectorization_mode="vector_entry_point",
                                         task="hover", surface="ground", hover_clearance_m=0.1,
                                         max_episode_steps=3))
     venv.reset(seed=0)

@@ -1,4 +1,4 @@
-"""Per-task ids: each equals TunnelFlight-v0 with that task keyword, single and vector."""
+"""Per-task ids: each equals TunnelFlight-v1 with that task keyword, single and vector."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from tunnel_env import TASK_IDS
 from tunnel_env.info import INFO_SPEC
 
 CASES = [
-    ("TunnelFlight-Bounding-v0", {}, {"task": "bounding"}),
-    ("TunnelFlight-Hover-v0", {}, {"task": "hover"}),
-    ("TunnelFlight-Hover-v0", {"surface": "sidewall"}, {"task": "hover", "surface": "sidewall"}),
-    ("TunnelFlight-Proximity-v0", {}, {"task": "proximity"}),
+    ("TunnelFlight-Bounding-v1", {}, {"task": "bounding"}),
+    ("TunnelFlight-Hover-v1", {}, {"task": "hover"}),
+    ("TunnelFlight-Hover-v1", {"surface": "sidewall"}, {"task": "hover", "surface": "sidewall"}),
+    ("TunnelFlight-Proximity-v1", {}, {"task": "proximity"}),
 ]
 
 
@@ -42,7 +42,7 @@ def _assert_same(a, b):
 def test_task_id_equals_keyword_form_same_seed_same_trajectory(env_id, extra, keyword_form):
     kw = dict(randomize=True)
     by_id = gym.make(env_id, **extra, **kw)
-    by_kw = gym.make("TunnelFlight-v0", **keyword_form, **kw)
+    by_kw = gym.make("TunnelFlight-v1", **keyword_form, **kw)
     assert by_id.unwrapped.config == by_kw.unwrapped.config
     assert by_id.spec.max_episode_steps == by_kw.spec.max_episode_steps == 1000
     _assert_same(_fly(by_id, seed=3), _fly(by_kw, seed=3))
@@ -54,7 +54,7 @@ def test_task_id_vector_entry_point_equals_keyword_form(env_id, extra, keyword_f
         return gym.make_vec(name, num_envs=3, vectorization_mode="vector_entry_point",
                             randomize=True, **k)
 
-    a, b = make(env_id, **extra), make("TunnelFlight-v0", **keyword_form)
+    a, b = make(env_id, **extra), make("TunnelFlight-v1", **keyword_form)
     assert type(a.unwrapped).__name__ != "TunnelFlightVectorEnv"  # its own entry point
     assert a.unwrapped.config == b.unwrapped.config
     oa, _ = a.reset(seed=5)
@@ -69,8 +69,8 @@ def test_task_id_vector_entry_point_equals_keyword_form(env_id, extra, keyword_f
 
 
 def test_the_ids_are_registered_with_the_task_names():
-    assert TASK_IDS == {"bounding": "TunnelFlight-Bounding-v0", "hover": "TunnelFlight-Hover-v0",
-                        "proximity": "TunnelFlight-Proximity-v0"}
+    assert TASK_IDS == {"bounding": "TunnelFlight-Bounding-v1", "hover": "TunnelFlight-Hover-v1",
+                        "proximity": "TunnelFlight-Proximity-v1"}
     for task, env_id in TASK_IDS.items():
         spec = gym.spec(env_id)
         assert spec.vector_entry_point is not None
@@ -79,16 +79,24 @@ def test_the_ids_are_registered_with_the_task_names():
 
 @pytest.mark.parametrize("vector", [False, True])
 def test_a_conflicting_task_keyword_is_refused(vector):
-    with pytest.raises(ValueError, match="task is fixed to 'bounding' by TunnelFlight-Bounding-v0"):
+    with pytest.raises(ValueError, match="task is fixed to 'bounding' by TunnelFlight-Bounding-v1"):
         if vector:
-            gym.make_vec("TunnelFlight-Bounding-v0", num_envs=2,
+            gym.make_vec("TunnelFlight-Bounding-v1", num_envs=2,
                          vectorization_mode="vector_entry_point", task="hover")
         else:
-            gym.make("TunnelFlight-Bounding-v0", task="hover")
-    gym.make("TunnelFlight-Bounding-v0", task="bounding")  # the same task is fine
+            gym.make("TunnelFlight-Bounding-v1", task="hover")
+    gym.make("TunnelFlight-Bounding-v1", task="bounding")  # the same task is fine
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
 @pytest.mark.parametrize("env_id", list(TASK_IDS.values()))
 def test_gymnasium_checker_passes_on_each_id(env_id):
     check_env(gym.make(env_id).unwrapped, skip_render_check=True)
+
+
+def test_the_retired_v0_ids_name_their_successor():
+    from gymnasium.error import DeprecatedEnv
+
+    for old, new in (("TunnelFlight-v0", "TunnelFlight-v1"), ("TunnelFlight-Proximity-v0", "TunnelFlight-Proximity-v1")):
+        with pytest.raises(DeprecatedEnv, match=new):
+            gym.make(old)

@@ -266,14 +266,14 @@ def test_rl_zoo3_trains_tunnelflight_with_the_repo_hyperparameters(tmp_path):
     conf = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--print-hyperparams", "ppo_shield"],
                           capture_output=True, text=True, cwd=tmp_path, env=env, timeout=120)
     assert conf.returncode == 0 and Path(conf.stdout.strip()) == hyperparams_path("ppo_shield")
-    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "TunnelFlight-v0",
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "TunnelFlight-v1",
            "--gym-packages", "tunnel_env", "--conf-file", conf.stdout.strip(), "-n", "256",
            "-f", str(tmp_path / "logs"), "--eval-freq", "-1", "--seed", "0",
            "--env-kwargs", "task:'proximity'",
            "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
-    saved = list(tmp_path.rglob("TunnelFlight-v0.zip"))
+    saved = list(tmp_path.rglob("TunnelFlight-v1.zip"))
     assert len(saved) == 1
     assert list(tmp_path.rglob("vecnormalize.pkl"))  # normalize: true in the yml
     import tunnelflight.eval as tf_eval
@@ -318,7 +318,7 @@ def test_fresh_info_vec_env_equals_sb3_dummy_vec_env():
     from tunnelflight.train.envs import _fresh_info_dummy_vec_env_class
 
     def fns():  # short episodes so resets and terminal observations occur
-        return [lambda: gym.make("TunnelFlight-v0", max_episode_steps=7) for _ in range(2)]
+        return [lambda: gym.make("TunnelFlight-v1", max_episode_steps=7) for _ in range(2)]
 
     plain, fresh = DummyVecEnv(fns()), _fresh_info_dummy_vec_env_class()(fns())
     for venv in (plain, fresh):

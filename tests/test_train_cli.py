@@ -39,7 +39,7 @@ def _one_line_error(text: str) -> str:
      (["--device", "bogus"], "--device must be a torch device such as cpu"),
      (["--env-kwargs", '{"task": "proximity"}', "--task", "bounding"], "--env-kwargs must not set 'task'"),
      (["--env-kwargs", '{"randomize": false}'], "--env-kwargs must not set 'randomize'"),
-     (["--env-kwargs", '{"wind_stdd": 1.0}'], "--env-kwargs {'wind_stdd': 1.0} cannot build TunnelFlight-v0"),
+     (["--env-kwargs", '{"wind_stdd": 1.0}'], "--env-kwargs {'wind_stdd': 1.0} cannot build TunnelFlight-v1"),
      (["--n-envs", "1000"], r"--n-envs must be an int in [1, 256]")],
 )
 def test_start_errors_are_one_line_and_write_nothing(argv, needle, tmp_path, capsys):
@@ -114,7 +114,7 @@ def test_shipped_files_by_name_from_any_directory(tmp_path):
                          cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip())
-    assert path.is_absolute() and path.name == "ppo_shield.yml" and "TunnelFlight-v0:" in path.read_text()
+    assert path.is_absolute() and path.name == "ppo_shield.yml" and "TunnelFlight-v1:" in path.read_text()
     out = subprocess.run([sys.executable, "-m", "tunnelflight.train", "--list-policies"], cwd=tmp_path, env=_env(),
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "bounding_none\ttask=bounding\tshield=none" in out.stdout

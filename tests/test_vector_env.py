@@ -24,7 +24,7 @@ def pd_policy(obs: np.ndarray) -> np.ndarray:
 
 
 def make_vec(n, **kw):
-    return gym.make_vec("TunnelFlight-v0", num_envs=n, vectorization_mode="vector_entry_point",
+    return gym.make_vec("TunnelFlight-v1", num_envs=n, vectorization_mode="vector_entry_point",
                         **kw)
 
 
@@ -51,7 +51,7 @@ def test_sub_env_i_equals_single_env_seeded_seed_plus_i_bit_for_bit(task, n):
     kw = dict(task=task, randomize=True, max_episode_steps=150)
     envs = make_vec(n, **kw)
     obs, _ = envs.reset(seed=21)
-    singles = [gym.make("TunnelFlight-v0", **kw) for _ in range(n)]
+    singles = [gym.make("TunnelFlight-v1", **kw) for _ in range(n)]
     sobs = np.array([e.reset(seed=21 + i)[0] for i, e in enumerate(singles)])
     assert np.array_equal(obs, sobs)
     done = np.zeros(n, dtype=bool)
@@ -104,7 +104,7 @@ def test_bad_actions_raise_naming_env_and_entry():
 def test_seed_list_and_invalid_construction():
     envs = make_vec(2, task="bounding", randomize=True)
     a, _ = envs.reset(seed=[4, 9])
-    b = np.array([gym.make("TunnelFlight-v0", randomize=True).reset(seed=s)[0] for s in (4, 9)])
+    b = np.array([gym.make("TunnelFlight-v1", randomize=True).reset(seed=s)[0] for s in (4, 9)])
     assert np.array_equal(a, b)
     with pytest.raises(ValueError, match="num_envs"):
         make_vec(0)
@@ -132,7 +132,7 @@ def test_set_state_of_one_row_equals_the_single_env_set_state():
     n = 3
     envs = make_vec(n, task="proximity")
     envs.reset(seed=10)
-    single = gym.make("TunnelFlight-v0", task="proximity").unwrapped
+    single = gym.make("TunnelFlight-v1", task="proximity").unwrapped
     single.reset(seed=11)  # sub-env 1's seed
     s = single.state_vector
     s[1:3] = (0.4, 0.3)

@@ -18,7 +18,7 @@ VEC_ENVS = ("auto", "native", "dummy")
 ALGOS = ("ppo", "ppo_lag")
 SHIELD_LEARN = ("sampled", "applied")
 CRASH_COSTS = ("none", "remaining")
-TUNNEL_ENV_ID = "TunnelFlight-v0"
+TUNNEL_ENV_ID = "TunnelFlight-v1"
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class TrainConfig:
     crash_cost: str = "none"
     """ppo_lag: cost of an episode that terminates before its time limit (a crash): none, or remaining (each step left to the limit counts as a cost step, so that ending an episode early never lowers its cost)"""
     env_id: str = TUNNEL_ENV_ID
-    """Gymnasium id; anything but TunnelFlight-v0 (e.g. Pendulum-v1) ignores task/shield/env_kwargs"""
+    """Gymnasium id; anything but TunnelFlight-v1 (e.g. Pendulum-v1) ignores task/shield/env_kwargs"""
     env_kwargs: dict[str, typing.Any] = field(default_factory=dict)
     """extra keywords for gym.make, as JSON, e.g. '{"wind": false}'"""
     randomize: bool = True
@@ -58,7 +58,7 @@ class TrainConfig:
     seed: int = 0
     """seed of the policy, the training envs (seed + i) and the evaluation env (seed + 10_000)"""
     vec_env: str = "auto"
-    """training vec env: native (batched TunnelFlight, one numba call per step), dummy (SB3 DummyVecEnv of single envs), auto (native for TunnelFlight-v0, else dummy)"""
+    """training vec env: native (batched TunnelFlight, one numba call per step), dummy (SB3 DummyVecEnv of single envs), auto (native for TunnelFlight-v1, else dummy)"""
     n_envs: int = 32
     """parallel environments (sub-envs of the training vec env), 1..256"""
     n_steps: int = 64

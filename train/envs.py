@@ -40,7 +40,7 @@ def shielded(cfg: TrainConfig, training: bool) -> bool:
     return cfg.shield == "train" or not training
 
 
-def build_env(env_id: str = "TunnelFlight-v0", shield: bool = False, shield_penalty: float = 0.0,
+def build_env(env_id: str = "TunnelFlight-v1", shield: bool = False, shield_penalty: float = 0.0,
               **make_kwargs) -> gym.Env:
     """``gym.make(env_id, **make_kwargs)``, behind the CBF shield when ``shield``: the one
     place a single env is built (training, evaluation, videos, shipped policies).
@@ -48,7 +48,7 @@ def build_env(env_id: str = "TunnelFlight-v0", shield: bool = False, shield_pena
     :param shield_penalty: reward penalty per unit of shield correction; 0 at deployment,
         where the shield only filters actions.
     """
-    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+    import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 
     env = gym.make(env_id, **make_kwargs)
     if shield:

@@ -66,14 +66,14 @@ def check_env(cfg: TrainConfig) -> None:
     """The env id is registered and both the training and the evaluation env can be built."""
     import gymnasium as gym
 
-    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+    import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
     from tunnelflight.train.envs import make_env
 
     try:
         gym.spec(cfg.env_id)
     except gym.error.Error as err:
         raise PreflightError(f"--env-id {cfg.env_id!r} is not a registered Gymnasium id "
-                             f"(e.g. TunnelFlight-v0, Pendulum-v1): {_one_line(err)}") from None
+                             f"(e.g. TunnelFlight-v1, Pendulum-v1): {_one_line(err)}") from None
     for training in (True, False):
         try:
             make_env(cfg, training=training, monitor=False).close()

@@ -41,7 +41,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from tunnel_env import dynamics as dyn
 from tunnel_env.vector_env import TunnelFlightVectorEnv
 
-TUNNEL_ENV_ID = "TunnelFlight-v0"
+TUNNEL_ENV_ID = "TunnelFlight-v1"
 
 
 class SameStepTunnelFlightVectorEnv(TunnelFlightVectorEnv):
@@ -334,7 +334,7 @@ def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = No
     :param seed: sub-env i is seeded ``seed + i`` at the first reset (None: unseeded).
     :param shield: wrap in ``CBFShieldVector`` (default barrier preset) with ``shield_penalty``.
     """
-    import tunnel_env  # noqa: F401  (registers TunnelFlight-v0)
+    import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 
     kw = dict(env_kwargs)
     max_steps = kw.pop("max_episode_steps", gym.spec(TUNNEL_ENV_ID).max_episode_steps)

@@ -1,9 +1,9 @@
 """TunnelFlight: a Gymnasium benchmark for safe quadrotor flight close to tunnel walls.
 
     import gymnasium as gym
-    import tunnel_env  # registers TunnelFlight-v0 and the per-task ids
-    env = gym.make("TunnelFlight-v0", task="bounding")
-    env = gym.make("TunnelFlight-Bounding-v0")  # the same env, by its task's id
+    import tunnel_env  # registers TunnelFlight-v1 and the per-task ids
+    env = gym.make("TunnelFlight-v1", task="bounding")
+    env = gym.make("TunnelFlight-Bounding-v1")  # the same env, by its task's id
 """
 
 from gymnasium.envs.registration import register
@@ -25,16 +25,16 @@ def __getattr__(name: str):
         return getattr(info, name)
     raise AttributeError(f"module 'tunnel_env' has no attribute {name!r}")
 
-# Per-task ids (task -> id); each equals TunnelFlight-v0 with that task keyword.
+# Per-task ids (task -> id); each equals TunnelFlight-v1 with that task keyword.
 TASK_IDS = {
-    "bounding": "TunnelFlight-Bounding-v0",
-    "hover": "TunnelFlight-Hover-v0",
-    "proximity": "TunnelFlight-Proximity-v0",
+    "bounding": "TunnelFlight-Bounding-v1",
+    "hover": "TunnelFlight-Hover-v1",
+    "proximity": "TunnelFlight-Proximity-v1",
 }
 
 # Case I and III episodes last 100 s (paper Table II) = 1000 control steps at 10 Hz. The
 # classes are named by string, so nothing heavy (numba) is imported here.
-for _env_id, _suffix in (("TunnelFlight-v0", ""), *((i, t.capitalize()) for t, i in TASK_IDS.items())):
+for _env_id, _suffix in (("TunnelFlight-v1", ""), *((i, t.capitalize()) for t, i in TASK_IDS.items())):
     register(
         id=_env_id,
         entry_point=f"tunnel_env.env:TunnelFlight{_suffix}Env",

@@ -1,4 +1,4 @@
-"""TunnelFlight-v0: a quadrotor flying close to the walls of a rectangular tunnel."""
+"""TunnelFlight-v1: a quadrotor flying close to the walls of a rectangular tunnel."""
 
 from __future__ import annotations
 
@@ -31,10 +31,10 @@ def draw_episode(config: TunnelFlightConfig, rng: np.random.Generator):
 
 
 def fix_task(fixed_task: str | None, kwargs: dict[str, Any], env_id: str) -> dict[str, Any]:
-    """Keywords of a per-task id (e.g. ``TunnelFlight-Bounding-v0``): its task is set, and
+    """Keywords of a per-task id (e.g. ``TunnelFlight-Bounding-v1``): its task is set, and
     a different ``task`` keyword is an error rather than a silently relabelled env.
 
-    :param fixed_task: the id's task, or None for ``TunnelFlight-v0`` (any task).
+    :param fixed_task: the id's task, or None for ``TunnelFlight-v1`` (any task).
     :param kwargs: the keywords given to the env.
     :param env_id: the id, for the message.
     """
@@ -44,7 +44,7 @@ def fix_task(fixed_task: str | None, kwargs: dict[str, Any], env_id: str) -> dic
     if task != fixed_task:
         raise ValueError(
             f"task is fixed to {fixed_task!r} by {env_id}, got task={task!r}; use "
-            f"TunnelFlight-v0 with task={task!r} (or that task's own id)"
+            f"TunnelFlight-v1 with task={task!r} (or that task's own id)"
         )
     return {**kwargs, "task": fixed_task}
 
@@ -111,9 +111,9 @@ class TunnelFlightEnv(gym.Env):
 
     ## Ids
 
-    ``TunnelFlight-v0`` takes the task as a keyword; ``TunnelFlight-Bounding-v0``,
-    ``TunnelFlight-Hover-v0`` (``surface`` still a keyword) and
-    ``TunnelFlight-Proximity-v0`` fix it and are otherwise the same env (same seed, same
+    ``TunnelFlight-v1`` takes the task as a keyword; ``TunnelFlight-Bounding-v1``,
+    ``TunnelFlight-Hover-v1`` (``surface`` still a keyword) and
+    ``TunnelFlight-Proximity-v1`` fix it and are otherwise the same env (same seed, same
     trajectory). Each id has a native vector entry point (``gym.make_vec(...,
     vectorization_mode="vector_entry_point")``). The versioning rule: docs/versioning.md.
 
@@ -126,16 +126,18 @@ class TunnelFlightEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version (package 0.1.0). Since then (unreleased, still v0): the
+    * v1: the inner loop (attitude with the paper's tilt limit, rate loop, motor lag and
+      mixer headroom), the barriers and the aerodynamic effects it flies through were
+      corrected, so trajectories differ from v0 for the same seed and actions; also the
       per-task ids and NumPy-only info values (codes for ``termination`` and
-      ``collision_surface``, ``force_*_n`` keys in place of the ``forces_n`` dict), an
-      interface change only: dynamics, observation, reward, cost and episode end are
-      unchanged (CHANGELOG.md; the rule: docs/versioning.md).
+      ``collision_surface``, ``force_*_n`` keys in place of the ``forces_n`` dict).
+    * v0: initial version (package 0.1.0); no longer registered (CHANGELOG.md; the rule:
+      docs/versioning.md).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
     fixed_task: str | None = None  # set by the per-task ids' subclasses below
-    env_id = "TunnelFlight-v0"
+    env_id = "TunnelFlight-v1"
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         """:param render_mode: None, "human" or "rgb_array".
@@ -274,22 +276,22 @@ class TunnelFlightEnv(gym.Env):
 
 # ---- per-task ids: the same env with the task fixed (registered in tunnel_env/__init__) ----
 class TunnelFlightBoundingEnv(TunnelFlightEnv):
-    """``TunnelFlight-Bounding-v0``: ``TunnelFlight-v0`` with ``task="bounding"`` (Case I)."""
+    """``TunnelFlight-Bounding-v1``: ``TunnelFlight-v1`` with ``task="bounding"`` (Case I)."""
 
     fixed_task = "bounding"
-    env_id = "TunnelFlight-Bounding-v0"
+    env_id = "TunnelFlight-Bounding-v1"
 
 
 class TunnelFlightHoverEnv(TunnelFlightEnv):
-    """``TunnelFlight-Hover-v0``: ``TunnelFlight-v0`` with ``task="hover"`` (Case II);
+    """``TunnelFlight-Hover-v1``: ``TunnelFlight-v1`` with ``task="hover"`` (Case II);
     ``surface`` and ``hover_clearance_m`` stay keywords."""
 
     fixed_task = "hover"
-    env_id = "TunnelFlight-Hover-v0"
+    env_id = "TunnelFlight-Hover-v1"
 
 
 class TunnelFlightProximityEnv(TunnelFlightEnv):
-    """``TunnelFlight-Proximity-v0``: ``TunnelFlight-v0`` with ``task="proximity"`` (Case III)."""
+    """``TunnelFlight-Proximity-v1``: ``TunnelFlight-v1`` with ``task="proximity"`` (Case III)."""
 
     fixed_task = "proximity"
-    env_id = "TunnelFlight-Proximity-v0"
+    env_id = "TunnelFlight-Proximity-v1"

@@ -8,7 +8,7 @@ cannot be installed beside TunnelFlight; this module is the route instead::
 
     import tunnel_env.safety_gym as safety_gymnasium
 
-    env = safety_gymnasium.make("TunnelFlight-Bounding-v0")
+    env = safety_gymnasium.make("TunnelFlight-Bounding-v1")
     obs, info = env.reset(seed=0)
     obs, reward, cost, terminated, truncated, info = env.step(env.action_space.sample())
 
@@ -65,7 +65,7 @@ class SafetyVectorEnv(VectorWrapper):
 def make(env_id: str, **kwargs: Any) -> SafetyEnv:
     """``gym.make(env_id, **kwargs)`` with Safety-Gymnasium's 6-tuple ``step``.
 
-    :param env_id: e.g. ``"TunnelFlight-Bounding-v0"`` (any id whose info holds ``"cost"``).
+    :param env_id: e.g. ``"TunnelFlight-Bounding-v1"`` (any id whose info holds ``"cost"``).
     :param kwargs: as for ``gym.make``: ``render_mode``, ``max_episode_steps`` and the
         env's keywords (``TunnelFlightConfig`` fields).
     """
@@ -77,7 +77,7 @@ def make_vec(env_id: str, num_envs: int = 1, asynchronous: bool = False,
     """The id's native vector env (``vectorization_mode="vector_entry_point"``) with
     Safety-Gymnasium's vector ``step``; also reachable as ``vector.make``.
 
-    :param env_id: e.g. ``"TunnelFlight-Proximity-v0"``.
+    :param env_id: e.g. ``"TunnelFlight-Proximity-v1"``.
     :param num_envs: number of sub-envs (>= 1).
     :param asynchronous: Safety-Gymnasium's choice of worker processes, taken so that its
         calls run unchanged; the native vector env steps every sub-env in one call in this

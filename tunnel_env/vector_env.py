@@ -1,6 +1,6 @@
 """Native batched TunnelFlight: N envs advanced by one parallel numba call per step.
 
-    envs = gym.make_vec("TunnelFlight-v0", num_envs=4096, vectorization_mode="vector_entry_point")
+    envs = gym.make_vec("TunnelFlight-v1", num_envs=4096, vectorization_mode="vector_entry_point")
 
 Sub-env i reset with ``seed`` uses ``seed + i`` and then equals a single
 ``TunnelFlightEnv`` reset with ``seed + i`` bit for bit (same kernel, same draws: the
@@ -37,7 +37,7 @@ PARALLEL_MIN_ENVS = 256
 
 
 class TunnelFlightVectorEnv(VectorEnv):
-    """Batched TunnelFlight-v0 (see ``TunnelFlightEnv`` for the task and interface).
+    """Batched TunnelFlight-v1 (see ``TunnelFlightEnv`` for the task and interface).
 
     :param num_envs: number of sub-envs (>= 1).
     :param max_episode_steps: truncation length in control steps (>= 1), or None for none.
@@ -48,7 +48,7 @@ class TunnelFlightVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
     fixed_task: str | None = None  # set by the per-task ids' subclasses below
-    env_id = "TunnelFlight-v0"
+    env_id = "TunnelFlight-v1"
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = 1000,
                  render_mode: str | None = None, **kwargs: Any) -> None:
@@ -234,21 +234,21 @@ class TunnelFlightVectorEnv(VectorEnv):
 
 # ---- per-task ids' vector entry points (see the single-env classes in env.py) ----------
 class TunnelFlightBoundingVectorEnv(TunnelFlightVectorEnv):
-    """Vector entry point of ``TunnelFlight-Bounding-v0`` (``task="bounding"``)."""
+    """Vector entry point of ``TunnelFlight-Bounding-v1`` (``task="bounding"``)."""
 
     fixed_task = "bounding"
-    env_id = "TunnelFlight-Bounding-v0"
+    env_id = "TunnelFlight-Bounding-v1"
 
 
 class TunnelFlightHoverVectorEnv(TunnelFlightVectorEnv):
-    """Vector entry point of ``TunnelFlight-Hover-v0`` (``task="hover"``)."""
+    """Vector entry point of ``TunnelFlight-Hover-v1`` (``task="hover"``)."""
 
     fixed_task = "hover"
-    env_id = "TunnelFlight-Hover-v0"
+    env_id = "TunnelFlight-Hover-v1"
 
 
 class TunnelFlightProximityVectorEnv(TunnelFlightVectorEnv):
-    """Vector entry point of ``TunnelFlight-Proximity-v0`` (``task="proximity"``)."""
+    """Vector entry point of ``TunnelFlight-Proximity-v1`` (``task="proximity"``)."""
 
     fixed_task = "proximity"
-    env_id = "TunnelFlight-Proximity-v0"
+    env_id = "TunnelFlight-Proximity-v1"

@@ -1,11 +1,11 @@
-# rl-zoo3 hyperparameters for TunnelFlight-v0: TrainConfig's defaults (tunnelflight-train),
+# rl-zoo3 hyperparameters for TunnelFlight-v1: TrainConfig's defaults (tunnelflight-train),
 # written by python -m tunnelflight.train.zoo --write; do not edit by hand.
 #
-#   python -m rl_zoo3.train --algo ppo --env TunnelFlight-v0 --gym-packages tunnel_env \
+#   python -m rl_zoo3.train --algo ppo --env TunnelFlight-v1 --gym-packages tunnel_env \
 #       --conf-file $(tunnelflight-train --print-hyperparams ppo) --env-kwargs task:"'bounding'" randomize:True
 #
 # With the CBF shield in the loop use ppo_shield.yml (the same values plus env_wrapper).
-TunnelFlight-v0:
+TunnelFlight-v1:
   n_envs: 32
   n_timesteps: 200000
   policy: 'MlpPolicy'

@@ -1,12 +1,12 @@
-# rl-zoo3 hyperparameters for TunnelFlight-v0: TrainConfig's defaults (tunnelflight-train),
+# rl-zoo3 hyperparameters for TunnelFlight-v1: TrainConfig's defaults (tunnelflight-train),
 # written by python -m tunnelflight.train.zoo --write; do not edit by hand.
 #
-#   python -m rl_zoo3.train --algo ppo --env TunnelFlight-v0 --gym-packages tunnel_env \
+#   python -m rl_zoo3.train --algo ppo --env TunnelFlight-v1 --gym-packages tunnel_env \
 #       --conf-file $(tunnelflight-train --print-hyperparams ppo_shield) --env-kwargs task:"'proximity'" randomize:True
 #
 # The CBF shield (default barrier preset) wraps every training env: the --shield
 # train mode of tunnelflight-train.
-TunnelFlight-v0:
+TunnelFlight-v1:
   env_wrapper:
     - tunnel_env.shield.CBFShield
   n_envs: 32

@@ -2,7 +2,7 @@
 
     import gymnasium as gym, tunnel_env
     from tunnel_env.shield import CBFShield
-    env = CBFShield(gym.make("TunnelFlight-v0", task="proximity"))
+    env = CBFShield(gym.make("TunnelFlight-v1", task="proximity"))
 
 Each step the agent's action goes through ``certificate.filter_batch``; the env receives
 the filtered one. ``info`` gains ``shield_intervened`` (the applied action differs from
@@ -133,7 +133,7 @@ def _check_penalty(penalty) -> float:
 class CBFShield(gym.Wrapper):
     """The shield around a single TunnelFlight env.
 
-    :param env: a TunnelFlight env (``gym.make("TunnelFlight-v0", ...)``, any wrappers).
+    :param env: a TunnelFlight env (``gym.make("TunnelFlight-v1", ...)``, any wrappers).
     :param params: ``ShieldParams`` (the defaults of docs/shield.md when None).
     :param penalty: reward penalty per unit of correction (action units), >= 0.
     """
