@@ -295,9 +295,10 @@ def _shipped():
 @pytest.mark.parametrize("folder", _shipped(), ids=lambda p: p.name)
 def test_shipped_policy_loads_and_matches_its_name(folder):
     policy = load_policy(folder)  # checksums verified on load
-    task, _, mode = folder.name.partition("_")
-    mode = mode.removeprefix("shield_")
-    assert policy.config.task == task and policy.config.shield == mode
+    task, _, kind = folder.name.partition("_")
+    # <task>_none / _shield_deploy / _shield_train (PPO), <task>_ppo_lag (PPO-Lagrangian)
+    algo, mode = ("ppo_lag", "none") if kind == "ppo_lag" else ("ppo", kind.removeprefix("shield_"))
+    assert policy.config.task == task and policy.config.shield == mode and policy.config.algo == algo
     assert (folder / "learning_curve.png").stat().st_size > 1000
     evaluation = json.loads((folder / "evaluation.json").read_text())
     assert evaluation["with_shield"]["n_episodes"] >= 1
@@ -341,3 +342,25 @@ def test_fresh_info_vec_env_equals_sb3_dummy_vec_env():
                     assert np.array_equal(x[k], y[k]) or x[k] == y[k]
         ends += int(d1.sum())
     assert ends >= 4  # the comparison covered episode ends (7-step limit, 20 steps, 2 envs)
+
+
+def test_a_diverged_update_is_a_clear_error(tmp_path, monkeypatch):
+    """torch's Normal refusing a NaN mean becomes TrainingDiverged naming the step and the
+    last checkpoint (the Case I applied-action runs of docs/training.md ended this way)."""
+    from stable_baselines3 import PPO
+
+    from tunnelflight.train.config import config_from_args
+    from tunnelflight.train.trainer import TrainingDiverged
+
+    learn = PPO.learn
+
+    def diverging(self, *args, **kwargs):
+        kwargs["total_timesteps"] = 1024
+        learn(self, *args, **kwargs)  # one checkpoint, then the NaN
+        raise ValueError("Expected parameter loc (Tensor of shape (128, 1)) of distribution Normal "
+                         "to satisfy the constraint Real(), but found invalid values")
+
+    monkeypatch.setattr(PPO, "learn", diverging)
+    cfg = config_from_args(build_parser().parse_args(FAST + ["--total-timesteps", "2048"]))
+    with pytest.raises(TrainingDiverged, match=r"diverged at step 1024.*step_0000001024"):
+        start_or_resume(cfg, tmp_path / "run", resume=False)

@@ -97,10 +97,21 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
     callbacks = [RolloutLogCallback(run_dir, rolls), evaluator, ckpt]
     remaining = cfg.total_timesteps - start_step
     if remaining > 0:
-        model.learn(
-            total_timesteps=remaining, callback=callbacks, reset_num_timesteps=checkpoint is None,
-            tb_log_name=ALGO_NAMES[cfg.algo], progress_bar=cfg.progress_bar,
-        )
+        try:
+            model.learn(
+                total_timesteps=remaining, callback=callbacks, reset_num_timesteps=checkpoint is None,
+                tb_log_name=ALGO_NAMES[cfg.algo], progress_bar=cfg.progress_bar,
+            )
+        except ValueError as err:
+            if "found invalid values" not in str(err):
+                raise
+            # torch's Normal refuses a NaN mean: the update diverged (docs/training.md)
+            last = rd.list_checkpoints(run_dir)
+            raise TrainingDiverged(
+                f"training diverged at step {model.num_timesteps}: the policy's output is not finite "
+                f"(PPO's ratio exploded; with --shield-learn applied see docs/training.md). The last "
+                f"checkpoint is {last[-1][1] if last else 'none'}; try --shield-learn sampled or a smaller "
+                "--learning-rate") from err
     train_s = time.perf_counter() - t0
 
     vecnorm = model.get_vec_normalize_env()
@@ -155,6 +166,10 @@ def algo_kwargs(cfg: TrainConfig) -> dict:
 
         out["episode_steps"] = int(cfg.env_kwargs.get("max_episode_steps", gym.spec(cfg.env_id).max_episode_steps))
     return out
+
+
+class TrainingDiverged(RuntimeError):
+    """The policy's parameters became non-finite during ``learn``."""
 
 
 def _upto(path: Path, step: int, what: str) -> list[dict]:
