@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from tests import adversaries as adv  # noqa: E402
 
-DEFAULT_POLICIES = ("random", "push", "turning", "search", "yaw", "square:0.2", "square:0.4",
+DEFAULT_POLICIES = ("random", "push", "turning", "search", "yaw", "tilt:0.6", "held", "square:0.2", "square:0.4",
                     "square:0.6", "square:0.8", "square:1.0", "square:1.2")
 
 
