@@ -493,10 +493,10 @@ def test_quick_writes_table_csv_json_and_figures(quick_run):
         assert f"| {row} |" in table, row
     assert "Case II sensitivity" in table and "| within 20 cm |" in table
     assert len(res["case2_sensitivity"]) == 9 and (out / "case2_sensitivity.csv").exists()
-    for ctrl in ("naive_mpc", "mpc_hc", "mpc_cbf", "ppo", "ppo+shield", "ppo_shield"):
+    for ctrl in ("naive_mpc", "mpc_hc", "mpc_cbf", "ppo", "ppo+shield", "ppo_shield", "ppo_lag"):
         assert f" {ctrl} " in table.splitlines()[1]
-    # (3 MPCs + 3 shipped learned rows) x 2 seeds x (Case I + Case III); 3 MPCs x 3 surfaces x 1 seed
-    assert len(res["episodes"]) == 24 and len(res["case2_searches"]) == 9
+    # (3 MPCs + 4 shipped learned rows) x 2 seeds x (Case I + Case III); 3 MPCs x 3 surfaces x 1 seed
+    assert len(res["episodes"]) == 28 and len(res["case2_searches"]) == 9
     for name in ("case1_3d", "case1_position", "case3_position", "case2_min_distance"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
     # every recorded metric is a real number where it must be

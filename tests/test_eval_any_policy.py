@@ -320,7 +320,7 @@ def test_eval_without_the_learn_extra_runs_the_mpc_rows(tmp_path):
            "--no-progress", "--workers", "1", "--no-figures", "--out", str(tmp_path / "out")]
     out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert ("skipped: ppo, ppo+shield, ppo_shield (the shipped learned policies need "
+    assert ("skipped: ppo, ppo+shield, ppo_shield, ppo_lag (the shipped learned policies need "
             "stable-baselines3, the learn extra: pip install 'tunnelflight[learn]')") in out.stdout
     header = (tmp_path / "out" / "table.md").read_text().splitlines()[1]
     assert " mpc_cbf " in header and " ppo " not in header

@@ -133,7 +133,7 @@ def test_name_lookup_rules(tmp_path):
     from tunnelflight.train.policy import resolve_run_dir
     from tunnelflight.train.shipped import hyperparams_path, policy_dir
 
-    assert len(list_policies()) == 6
+    assert len(list_policies()) == 8
     assert resolve_run_dir("bounding_none") == policy_dir("bounding_none")
     assert resolve_run_dir("./bounding_none") == Path("./bounding_none")  # a path stays a path
     assert resolve_run_dir(Path("bounding_none")) == Path("bounding_none")
