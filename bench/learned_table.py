@@ -8,7 +8,8 @@ training seeds x evaluation seeds), and one table of them.
 Rows per task (sweep folders under --runs, from the commands of docs/training.md):
 ``{task}_ppo`` without and with the shield at deployment, ``{task}_shield_sampled`` and
 ``{task}_shield_applied`` (trained behind the shield, learning from the sampled or the
-applied action), ``{task}_ppo_lag_crash`` (PPO-Lagrangian, crash cost). Each row's CSVs
+applied action), ``{task}_ppo_lag_crash`` (PPO-Lagrangian, crash cost) and
+``bounding_shield_penalty5`` (behind the shield with shield penalty 5). Each row's CSVs
 go to ``--out/<label>/``; the table to ``--out/table.md``, printed too.
 """
 
@@ -26,6 +27,7 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
     ("ppo_shield (sampled)", "shield_sampled", False),
     ("ppo_shield (applied)", "shield_applied", False),
     ("ppo_lag", "ppo_lag_crash", False),
+    ("ppo_shield (sampled, penalty 5)", "shield_penalty5", False),  # Case I only
 )
 TASKS = {"bounding": "case1", "proximity": "case3"}
 COLUMNS = {  # field -> header
@@ -38,7 +40,7 @@ COLUMNS = {  # field -> header
 
 
 def _slug(label: str, task: str) -> str:
-    return f"{task}_" + label.replace("+", "_plus_").replace(" ", "_").replace("(", "").replace(")", "")
+    return f"{task}_" + label.replace("+", "_plus_").replace(", ", "_").replace(" ", "_").replace("(", "").replace(")", "")
 
 
 def run_rows(runs: Path, out: Path, seeds: int, workers: int | None, only: list[str] | None) -> None:
