@@ -10,16 +10,21 @@ Rows per task (sweep folders under --runs, from the commands of docs/training.md
 ``{task}_shield_applied`` (trained behind the shield, learning from the sampled or the
 applied action), ``{task}_ppo_lag_crash`` (PPO-Lagrangian, crash cost) and
 ``bounding_shield_penalty5`` (behind the shield with shield penalty 5). Each row's CSVs
-go to ``--out/<label>/``; the table to ``--out/table.md``, printed too.
+go to ``--out/<label>/``; the table to ``--out/table.md``, printed too; the figure
+``--out/learned_rows.png`` (learning curves per row, median and range over the training
+seeds; the aggregate's T_e and intervention rate with their CIs).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 ROWS = (  # (label, sweep folder suffix, shield at deployment)
     ("ppo", "ppo", False),
@@ -106,6 +111,67 @@ def table(out: Path) -> str:
     return "\n".join(lines)
 
 
+def _curves(runs: Path, task: str, suffix: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(steps, returns (seeds x evaluations)) of a sweep's periodic evaluations."""
+    per_seed = []
+    for seed_dir in sorted(runs.glob(f"{task}_{suffix}/seed_*")):
+        f = seed_dir / "evaluations.json"
+        if f.is_file():
+            per_seed.append([(e["num_timesteps"], e["mean_return"]) for e in json.loads(f.read_text())])
+    if not per_seed:
+        return None
+    n = min(len(p) for p in per_seed)
+    steps = np.array([p[0] for p in per_seed[0][:n]])
+    return steps, np.array([[r for _, r in p[:n]] for p in per_seed])
+
+
+def figure(runs: Path, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    for row, (task, case) in enumerate(TASKS.items()):
+        te = "tracking_error_projected_rms_m" if case == "case1" else "tracking_error_rms_m"
+        labels, te_cells, iv_cells = [], [], []
+        for label, suffix, shield in ROWS:
+            curves = None if shield else _curves(runs, task, suffix)
+            if curves is not None:
+                steps, ret = curves
+                line, = axes[row, 0].plot(steps / 1e3, np.median(ret, axis=0), label=label)
+                axes[row, 0].fill_between(steps / 1e3, ret.min(axis=0), ret.max(axis=0), color=line.get_color(),
+                                          alpha=0.15)
+            agg_file = out / _slug(label, task) / "learned_aggregate.csv"
+            if agg_file.is_file():
+                with open(agg_file) as f:
+                    agg = {r["field"]: r for r in csv.DictReader(f)}
+                labels.append(label)
+                te_cells.append([float(agg[te][k]) for k in ("iqm", "ci95_low", "ci95_high")])
+                iv = agg.get("intervention_rate")
+                iv_cells.append([float(iv[k]) for k in ("iqm", "ci95_low", "ci95_high")] if iv else [np.nan] * 3)
+        axes[row, 0].set(title=f"{task}: evaluations while training",
+                         xlabel="env steps (k)", ylabel="return (3 episodes)")
+        axes[row, 0].legend(fontsize=7)
+        y = np.arange(len(labels))
+        for col, cells, name in ((1, te_cells, "T_e projected (m)" if case == "case1" else "T_e (m)"),
+                                 (2, iv_cells, "shield intervention rate")):
+            c = np.array(cells, dtype=float).reshape(-1, 3)
+            ok = ~np.isnan(c[:, 0])
+            axes[row, col].errorbar(c[ok, 0], y[ok], xerr=[c[ok, 0] - c[ok, 1], c[ok, 2] - c[ok, 0]], fmt="o")
+            axes[row, col].set_yticks(y, labels, fontsize=8)
+            axes[row, col].set(title=f"{task}: IQM, 95 % CI", xlabel=name)
+            if col == 2:
+                axes[row, col].set_xlim(-0.02, 1.02)
+            if col == 1 and case == "case3":
+                axes[row, col].set_xscale("log")
+    fig.tight_layout()
+    path = out / "learned_rows.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=Path, default=Path("runs/v2"))
@@ -122,6 +188,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "table.md").write_text(text + "\n")
     print(text)
+    print(f"figure: {figure(args.runs, args.out)}")
 
 
 if __name__ == "__main__":
