@@ -24,8 +24,10 @@ from tunnel_env.safety.model import (
     unmeasured_fields,
 )
 
-# Batches at least this large use the parallel kernel (below it, waking threads costs more).
-PARALLEL_MIN_BATCH = 64
+# Batches at least this large use the parallel kernel: it hands out blocks of 16 rows, so a
+# smaller batch would run on one thread anyway (measured on 2 cores: 32 rows 1.9x faster
+# than the serial kernel, 16 rows no faster).
+PARALLEL_MIN_BATCH = 32
 
 INFO_KEYS = ("shield_intervened", "shield_certified", "shield_correction", "shield_action")
 
