@@ -35,6 +35,7 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
     ("ppo_shield (sampled, penalty 5)", "shield_penalty5", False),  # Case I only
 )
 TASKS = {"bounding": "case1", "proximity": "case3"}
+CASE_NAMES = {"case1": "Case I", "case3": "Case III"}
 COLUMNS = {  # field -> header
     "case1": (("maintain_boundary", "maintain boundary"), ("tracking_error_projected_rms_m", "T_e projected (m)"),
               ("tracking_error_rms_m", "T_e raw (m)"), ("cost_rate", "cost rate"),
@@ -67,7 +68,7 @@ def run_rows(runs: Path, out: Path, seeds: int, workers: int | None, only: list[
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
 
 
-def _cell(row: dict | None, field: str) -> str:
+def _cell(row: dict | None) -> str:
     if row is None:
         return ""
     vals = [float(row[k]) for k in ("iqm", "ci95_low", "ci95_high")]
@@ -75,7 +76,7 @@ def _cell(row: dict | None, field: str) -> str:
     return "{} [{}, {}]".format(*(fmt.format(v) for v in vals))
 
 
-def median_seed(episodes: list[dict]) -> tuple[int, dict[int, float]]:
+def median_seed(episodes: list[dict]) -> int:
     """The training seed whose mean return over the evaluation seeds is the median of the
     seeds' (the lower middle for an even count): the one docs/training.md ships."""
     by_seed: dict[int, list[float]] = {}
@@ -83,14 +84,14 @@ def median_seed(episodes: list[dict]) -> tuple[int, dict[int, float]]:
         by_seed.setdefault(int(r["train_seed"]), []).append(float(r["return"]))
     means = {k: sum(v) / len(v) for k, v in sorted(by_seed.items())}
     order = sorted(means, key=lambda k: (means[k], k))
-    return order[(len(order) - 1) // 2], means
+    return order[(len(order) - 1) // 2]
 
 
 def table(out: Path) -> str:
     lines = []
     for task, case in TASKS.items():
         cols = COLUMNS[case]
-        lines += [f"**{case.replace('case', 'Case ').replace('1', 'I').replace('3', 'III')}** ({task})", "",
+        lines += [f"**{CASE_NAMES[case]}** ({task})", "",
                   "| row | " + " | ".join(h for _, h in cols) + " | violating episodes | train x eval seeds | median seed |",
                   "|---|" + "---|" * (len(cols) + 3)]
         for label, _, _ in ROWS:
@@ -104,9 +105,9 @@ def table(out: Path) -> str:
             bad_key = "maintain_boundary" if case == "case1" else "collision"
             bad = sum((r[bad_key] == "False") if case == "case1" else (r[bad_key] == "True") for r in eps)
             any_row = next(iter(agg.values()))
-            lines.append(f"| {label} | " + " | ".join(_cell(agg.get(f), f) for f, _ in cols)
+            lines.append(f"| {label} | " + " | ".join(_cell(agg.get(f)) for f, _ in cols)
                          + f" | {bad}/{len(eps)} | {any_row['n_train_seeds']} x {any_row['n_eval_seeds']} "
-                         f"| {median_seed(eps)[0]} |")
+                         f"| {median_seed(eps)} |")
         lines.append("")
     return "\n".join(lines)
 
