@@ -29,6 +29,8 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 from torch.nn import functional as F
 
+from tunnelflight.train.config import CRASH_COSTS
+
 
 @dataclass(frozen=True)
 class LagrangeState:
@@ -154,8 +156,8 @@ class PPOLagrangian(PPO):
                         ("lagrange_kd", lagrange_kd)):
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        if crash_cost not in ("none", "remaining"):
-            raise ValueError(f"crash_cost must be 'none' or 'remaining', got {crash_cost!r}")
+        if crash_cost not in CRASH_COSTS:
+            raise ValueError(f"crash_cost must be one of {CRASH_COSTS}, got {crash_cost!r}")
         if crash_cost == "remaining" and (isinstance(episode_steps, bool) or not isinstance(episode_steps, int)
                                           or episode_steps < 1):
             raise ValueError(f"crash_cost 'remaining' needs episode_steps, an int >= 1, got {episode_steps!r}")
@@ -240,6 +242,7 @@ class PPOLagrangian(PPO):
             self._ep_cost_running += costs
             for idx in np.flatnonzero(dones):
                 info = infos[idx]
+                # (zips saved before crash_cost existed load without it)
                 if getattr(self, "crash_cost", "none") == "remaining" and not info.get("TimeLimit.truncated", False):
                     left, discounted = self._crash_cost(info)
                     self._ep_cost_running[idx] += left
