@@ -5,15 +5,14 @@ Counts over 100 seeds are in bench/shield_safety.py; docs/shield.md states the c
 
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import tunnel_env  # noqa: F401
 from tests import adversaries as adv
-from tunnel_env.safety.certificate import _candidate
+from tunnel_env.safety import certificate as C
+from tunnel_env.safety.certificate import _candidate, obs_index, pack_state
 from tunnel_env.safety.model import ShieldParams, build_model
 from tunnel_env.shield import CBFShield, CBFShieldVector
 
@@ -146,19 +145,15 @@ def test_safe_hover_is_not_fought():
 def _one_period_errors(env, model, actions):
     """|rollout - env| of the horizontal velocity after each control period (no disturbance)."""
     obs, _ = env.reset(seed=0)
+    oi = obs_index(env.obs_layout)
     errors = []
-    cs = np.empty(14)
+    cs, st = np.empty(14), np.empty(C._NST)
     for k, a in enumerate(actions):
         o = obs.astype(float)
-        roll, pitch, yaw = o[6:9]
-        cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                                  math.cos(yaw), math.sin(yaw))
-        bx, by, bz = cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr
-        dbx = cy * cp * o[10] - (cy * sp * sr - sy * cr) * o[9]
-        dby = sy * cp * o[10] - (sy * sp * sr + cy * cr) * o[9]
-        tx, ty = math.atan2(bx, bz), math.atan2(by, bz)
-        _candidate(o[0], o[3], tx, dbx * math.cos(tx) ** 2 / bz, o[1], o[4], ty, dby * math.cos(ty) ** 2 / bz,
-                   a[0] * 3.0, a[1] * 3.0, 9.81 + a[2] * 3.0, cy, sy, model, cs)
+        pack_state(o, 0.0, float(o[8]), oi, model, st)
+        _candidate(st[C._PX], st[C._VX], st[C._TX], st[C._WX], st[C._PY], st[C._VY], st[C._TY], st[C._WY],
+                   a[0] * 3.0, a[1] * 3.0, 9.81 + a[2] * 3.0, st[C._CPSI], st[C._SPSI], st[C._AX0], st[C._AY0],
+                   model, cs)
         obs, _, term, _, _ = env.step(np.asarray(a, dtype=np.float32))
         errors += [abs(cs[1] - obs[3]), abs(cs[6] - obs[4])]
         if term:

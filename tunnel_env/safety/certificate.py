@@ -38,7 +38,7 @@ _M_KANG, _M_AANG, _M_RLIM, _M_KRATE, _M_TACC, _M_TMOT = (
     M["motor_lag_s"])
 _M_ARM, _M_TMAX, _M_MASS, _M_IXY = M["mix_arm_m"], M["rotor_max_n"], M["mass_kg"], M["inertia_xy"]
 _M_LAGZ = M["lag_z_s"]
-_M_VERRH, _M_VERRZ = M["model_err_xy_mps"], M["model_err_z_mps"]
+_M_VERRH, _M_VERRZ, _M_WERR = M["model_err_xy_mps"], M["model_err_z_mps"], M["model_err_rate_radps"]
 _M_YLO, _M_YHI, _M_ZLO, _M_ZHI = M["y_lo"], M["y_hi"], M["z_lo"], M["z_hi"]
 _M_DA = M["d_along"]
 _M_DW, _M_BW, _M_DG, _M_BG, _M_DC, _M_BC = (M["d_wall"], M["brake_wall"], M["d_ground"],
@@ -48,8 +48,8 @@ _M_SPUSHH, _M_SPUSHV, _M_SDH, _M_SDV, _M_SMARG = (M["sphere_push_h"], M["sphere_
                                                  M["sphere_d_v"], M["sphere_margin"])
 _M_CG, _M_CC, _M_CW, _M_TILT = (M["min_clear_ground"], M["min_clear_ceiling"], M["min_clear_wall"],
                                 M["tilt_max_rad"])
-_M_YAWR, _M_HOLDYAW, _M_RES, _M_SINSIDE = (M["yaw_rate_max"], M["hold_yaw"], M["reserve_m"],
-                                           M["sphere_inside_limits"])
+_M_YAWR, _M_HOLDYAW, _M_YBAND, _M_RES, _M_SINSIDE = (M["yaw_rate_max"], M["hold_yaw"], M["yaw_band"],
+                                                     M["reserve_m"], M["sphere_inside_limits"])
 
 # Observation fields the kernel reads, packed by obs_index (ObsLayout names).
 OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "clearance_m",
@@ -167,14 +167,22 @@ def _att_step(t, w, al, goal, lim, h, km, mv):
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
+def _torque_command(ex, ey, wx, wy, lim, cpsi, spsi, mv):
+    """World-axis angular accelerations (rad/s^2) the rate loop commands for tilt errors
+    (ex, ey) to target and tilt rates (wx, wy): angle law -> rate command -> rate loop,
+    body-frame torque limits and shared headroom ``lim``."""
+    ex, ey = _att_error(ex, ey)
+    rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
+    ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
+    return _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - wy), cpsi, spsi, lim, mv)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
 def _tilt_pair_step(tx, wx, ax, ty, wy, ay, ex, ey, lim, cpsi, spsi, h, km, mv):
     """One rollout step of both tilt axes from their errors (ex, ey) to target: angle law ->
     rate command -> rate loop, body-frame torque limits and shared headroom -> motor lag.
     Returns (tx, wx, ax, ty, wy, ay): tilts, rates and motor states."""
-    ex, ey = _att_error(ex, ey)
-    rx = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ex, mv[_M_KANG], mv[_M_AANG])))
-    ry = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(ey, mv[_M_KANG], mv[_M_AANG])))
-    cx, cy = _limit_torques(mv[_M_KRATE] * (rx - wx), mv[_M_KRATE] * (ry - wy), cpsi, spsi, lim, mv)
+    cx, cy = _torque_command(ex, ey, wx, wy, lim, cpsi, spsi, mv)
     ax += (cx - ax) * km
     ay += (cy - ay) * km
     wx += ax * h
@@ -183,16 +191,16 @@ def _tilt_pair_step(tx, wx, ax, ty, wy, ay, ex, ey, lim, cpsi, spsi, h, km, mv):
 
 
 @njit(cache=True, fastmath=_FM)
-def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, mv, cs):
+def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, ax_al, ay_al, mv, cs):
     """Both horizontal axes under command (ux, uy) at collective fz for one control period,
-    sharing the mixer's headroom. cs <- end state (p, v, tilt, rate, motor state) per axis
-    and each axis' largest and smallest position over the period (no disturbance)."""
+    sharing the mixer's headroom, from the motor states (ax_al, ay_al) (rad/s^2). cs <- end
+    state (p, v, tilt, rate, motor state) per axis and each axis' largest and smallest
+    position over the period (no disturbance)."""
     n_c = max(1, int(round(mv[_M_DT] / ROLLOUT_STEP_S)))
     h = mv[_M_DT] / n_c  # whole steps over the control period, at most ROLLOUT_STEP_S
     km = _motor_factor(h, mv)
     gx, gy = _tilt_target(ux, fz, mv), _tilt_target(uy, fz, mv)
     lim = _mix_accel(fz, mv)
-    ax_al = ay_al = 0.0
     hi_x = lo_x = px
     hi_y = lo_y = py
     for _ in range(n_c):
@@ -248,10 +256,11 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
     e2 = -(cs[11] - e0) + 0.5 * d_x * t0 * t0
     e3 = (cs[12] + e0) + 0.5 * d_y * t0 * t0
     e4 = -(cs[13] - e0) + 0.5 * d_y * t0 * t0
-    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3], cs[4]
-    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3], cs[4]
-    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8], cs[9]
-    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8], cs[9]
+    ew = mv[_M_WERR]  # the tilt rate's model error, toward each side
+    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3] + ew, cs[4]
+    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3] - ew, cs[4]
+    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8] + ew, cs[9]
+    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8] - ew, cs[9]
     tau = t0
     vq1 = vq2 = vq3 = vq4 = 0.0
     on1 = on2 = on3 = on4 = True
@@ -304,8 +313,8 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
 
 # Per-env state the margins read (indices into a small work vector).
 (_PX, _VX, _TX, _WX, _PY, _VY, _TY, _WY, _SZ, _VZ, _CPSI, _SPSI,
- _EX, _EVX, _EY, _EVY, _ZS, _ZV, _RKEEP, _SPHERE) = range(20)
-_NST = 20
+ _EX, _EVX, _EY, _EVY, _ZS, _ZV, _RKEEP, _SPHERE, _AX0, _AY0, _RADIUS, _YAWERR, _YAWDOT) = range(25)
+_NST = 25
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -359,8 +368,9 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
     ext2 = ((cs[12] + s2 * e0) if s2 > 0.0 else -(cs[13] + s2 * e0)) + 0.5 * d * t0 * t0
     q = push / fz_lo  # the smallest collective: the largest tilt
     goal1, goal2 = _tilt_of(-s1 * q, mv), _tilt_of(-s2 * q, mv)
-    p1, t1, w1, al1, tx1, wx1, alx1 = cs[5], cs[7], cs[8], cs[9], cs[2], cs[3], cs[4]
-    p2, t2, w2, al2, tx2, wx2, alx2 = p1, t1, w1, al1, tx1, wx1, alx1
+    ew = mv[_M_WERR]  # the tilt rate's model error, toward each side
+    p1, t1, w1, al1, tx1, wx1, alx1 = cs[5], cs[7], cs[8] + s1 * ew, cs[9], cs[2], cs[3], cs[4]
+    p2, t2, w2, al2, tx2, wx2, alx2 = p1, t1, cs[8] + s2 * ew, al1, tx1, wx1, alx1
     lim1 = mv[_M_YHI] if s1 > 0.0 else -mv[_M_YLO]
     lim2 = mv[_M_YHI] if s2 > 0.0 else -mv[_M_YLO]
     tau = t0
@@ -404,7 +414,7 @@ def _margin_xy(ux, uy, uz, st, mv, cs, buf, floor=-np.inf):
     margin is returned without the other (the search along the segment only asks which side of it)."""
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_PX], st[_VX], st[_TX], st[_WX], st[_PY], st[_VY], st[_TY], st[_WY], dx, dy,
-               mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
+               mv[_M_G] + uz, st[_CPSI], st[_SPSI], st[_AX0], st[_AY0], mv, cs)
     push, d = mv[_M_BW] + mv[_M_DW], mv[_M_DW]
     first = 1.0 if st[_PY] > 0.5 * (mv[_M_YLO] + mv[_M_YHI]) else -1.0
     m1, m2 = _wall_margins(cs, first, push, d, st[_CPSI], st[_SPSI], floor, mv, buf)
@@ -440,7 +450,7 @@ def _margin_sphere(ux, uy, uz, st, mv, cs, buf):
     push = mv[_M_SPUSHH] / math.sqrt(2.0)
     dx, dy, _ = _delivered(ux, uy, uz, st[_CPSI], st[_SPSI], mv)
     _candidate(st[_EX], st[_EVX], st[_TX], st[_WX], st[_EY], st[_EVY], st[_TY], st[_WY], dx, dy,
-               mv[_M_G] + uz, st[_CPSI], st[_SPSI], mv, cs)
+               mv[_M_G] + uz, st[_CPSI], st[_SPSI], st[_AX0], st[_AY0], mv, cs)
     err, e0 = mv[_M_VERRH], mv[_M_VERRH] * mv[_M_DT]  # model error: speed, and over the period
     return _sphere_left(cs, left, err, e0, push, mv[_M_DA], mv[_M_SDH], mv)
 
@@ -512,12 +522,12 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
 
 
 @njit(cache=True, fastmath=_FM)
-def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0):
-    """Filter one action at observation ``o`` into ``out`` (4,); st, buf, cs, a0 are work
-    vectors. Returns (intervened, certified, correction)."""
-    dt, g = mv[_M_DT], mv[_M_G]
-    lag_z = mv[_M_LAGZ]
-    lx, ly, lz, lyaw = mv[_M_AX], mv[_M_AY], mv[_M_AZ], mv[_M_AYAW]
+def pack_state(o, yaw_ref, yaw_ref_angle, oi, mv, st):
+    """st <- the state the margins read, from observation ``o`` and the inner loop's yaw-rate
+    reference and yaw reference (rad/s, rad). Returns whether the model's assumptions hold
+    at this state (else no action is certified here)."""
+    g, lag_z = mv[_M_G], mv[_M_LAGZ]
+    lx, ly, lz = mv[_M_AX], mv[_M_AY], mv[_M_AZ]
     px, py, pz = o[oi[0]], o[oi[0] + 1], o[oi[0] + 2]
     vx, vy, vz = o[oi[1]], o[oi[1] + 1], o[oi[1] + 2]
     roll, pitch, yaw = o[oi[2]], o[oi[2] + 1], o[oi[2] + 2]
@@ -535,23 +545,43 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     st[_TX], st[_TY] = tx, ty
     st[_WX], st[_WY] = dbx * math.cos(tx) ** 2 / bzw, dby * math.cos(ty) ** 2 / bzw
     st[_PX], st[_VX], st[_PY], st[_VY] = px, vx, py, vy
-    az = o[oi[4] + 2] * lz
-    st[_SZ], st[_VZ] = pz + lag_z * vz, vz + lag_z * az
+    # The motors' state is not observed: it lags the rate loop's command by the motor time
+    # constant, so the command the last applied action gives at this state stands for it.
+    ulx, uly, ulz = o[oi[4]] * lx, o[oi[4] + 1] * ly, o[oi[4] + 2] * lz
+    pdx, pdy, _ = _delivered(ulx, uly, ulz, cpsi, spsi, mv)
+    pfz = g + ulz
+    st[_AX0], st[_AY0] = _torque_command(tx - _tilt_target(pdx, pfz, mv), ty - _tilt_target(pdy, pfz, mv),
+                                         st[_WX], st[_WY], _mix_accel(pfz, mv), cpsi, spsi, mv)
+    st[_SZ], st[_VZ] = pz + lag_z * vz, vz + lag_z * ulz
     qx, qy, qz = o[oi[6]], o[oi[6] + 1], o[oi[6] + 2]  # centre - position
     cvx, cvy, cvz = o[oi[7]], o[oi[7] + 1], o[oi[7] + 2]
     radius = o[oi[8]]
     st[_EX], st[_EVX], st[_EY], st[_EVY] = -qx, vx - cvx, -qy, vy - cvy
-    st[_ZS], st[_ZV] = -qz + lag_z * (vz - cvz), vz + lag_z * az - cvz
+    st[_ZS], st[_ZV] = -qz + lag_z * (vz - cvz), vz + lag_z * ulz - cvz
+    st[_RADIUS] = radius
     st[_RKEEP] = radius - mv[_M_SMARG]
     st[_SPHERE] = 1.0 if radius > 0.0 else 0.0
-    # The model's assumptions hold at the present state (else the step is uncertified).
+    st[_YAWERR] = math.atan2(math.sin(yaw_ref_angle - yaw), math.cos(yaw_ref_angle - yaw))
+    st[_YAWDOT] = (o[oi[3] + 1] * sr + o[oi[3] + 2] * cr) / cp  # ZYX: the yaw angle's rate
     c = oi[5]
     inside = (o[c] >= mv[_M_CG] and o[c + 1] >= mv[_M_CC] and o[c + 2] >= mv[_M_CW]
               and o[c + 3] >= mv[_M_CW] and abs(roll) <= mv[_M_TILT] and abs(pitch) <= mv[_M_TILT]
-              and abs(yaw_ref) <= mv[_M_YAWR] + 1e-6
-              and abs(math.atan2(math.sin(yaw - yaw_ref_angle), math.cos(yaw - yaw_ref_angle))) <= YAW_TRACK_RAD)
+              and abs(yaw_ref) <= mv[_M_YAWR] + 1e-6 and abs(st[_YAWERR]) <= YAW_TRACK_RAD)
     if radius > 0.0:
         inside = inside and qx * qx + qy * qy + qz * qz <= radius * radius
+    return inside
+
+
+@njit(cache=True, fastmath=_FM)
+def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0):
+    """Filter one action at observation ``o`` into ``out`` (4,); st, buf, cs, a0 are work
+    vectors. Returns (intervened, certified, correction)."""
+    dt, g = mv[_M_DT], mv[_M_G]
+    lx, ly, lz, lyaw = mv[_M_AX], mv[_M_AY], mv[_M_AZ], mv[_M_AYAW]
+    inside = pack_state(o, yaw_ref, yaw_ref_angle, oi, mv, st)
+    tx, ty, vx, vy = st[_TX], st[_TY], st[_VX], st[_VY]
+    cvx, cvy = st[_VX] - st[_EVX], st[_VY] - st[_EVY]
+    radius = st[_RADIUS]
     for j in range(4):  # the env clips the same way
         a0[j] = min(1.0, max(-1.0, action[j]))
     # Yaw: cut commands that would take the yaw-rate reference past yaw_rate_max, or turn
@@ -559,7 +589,15 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     yaw_rate = yaw_ref
     r_max = mv[_M_YAWR]
     lo_yaw, hi_yaw = (-r_max - yaw_rate) / (dt * lyaw), (r_max - yaw_rate) / (dt * lyaw)
-    if yaw_ref_angle > mv[_M_HOLDYAW]:
+    # The yaw reference waits for a yaw that lags it by more than yaw_band (the yaw torque
+    # comes last in the mixer and starves while roll and pitch saturate): its rate may not
+    # run further ahead of the yaw's own rate; this takes precedence over the hold.
+    yaw_err, yaw_dot = st[_YAWERR], st[_YAWDOT]
+    if yaw_err > mv[_M_YBAND]:
+        hi_yaw = max(min(hi_yaw, (yaw_dot - yaw_rate) / (dt * lyaw)), lo_yaw)
+    elif yaw_err < -mv[_M_YBAND]:
+        lo_yaw = min(max(lo_yaw, (yaw_dot - yaw_rate) / (dt * lyaw)), hi_yaw)
+    elif yaw_ref_angle > mv[_M_HOLDYAW]:
         hi_yaw = min(hi_yaw, -yaw_rate / (dt * lyaw))
     elif yaw_ref_angle < -mv[_M_HOLDYAW]:
         lo_yaw = max(lo_yaw, -yaw_rate / (dt * lyaw))

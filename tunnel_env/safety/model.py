@@ -30,6 +30,9 @@ class ShieldParams:
         inner loop, added toward every surface (m/s, [0, 2]; measured at most 0.03 m/s
         over 0.1-0.8 s of full commands, docs/shield.md).
     :param model_err_z_mps: the same, vertical (m/s, [0, 2]).
+    :param model_err_rate_radps: the rollout's error of the tilt rate at the end of the
+        candidate period, added toward every surface at the start of each backup (rad/s,
+        [0, 2]; measured, docs/shield.md).
     :param margin_m: distance kept on top of each surface's safe distance and inside
         the Case I sphere (m, [0, 0.2]).
     :param reserve_m: the agent's action (and the closest replacement) must keep this much
@@ -41,22 +44,27 @@ class ShieldParams:
         model was measured with the yaw held; yaw commands that would exceed it are cut.
     :param hold_yaw_rad: beyond this |yaw| (rad, (0, pi]) the shield also cuts yaw
         commands that turn further away from yaw 0.
+    :param yaw_band_rad: once the yaw reference leads the yaw by more than this (rad,
+        (0, 0.3)), yaw commands that would let it run further ahead are cut.
     """
 
     lag_z_s: float = 0.03
     model_err_xy_mps: float = 0.1
     model_err_z_mps: float = 0.05
+    model_err_rate_radps: float = 0.3
     margin_m: float = 0.02
     reserve_m: float = 0.03
     tilt_margin_rad: float = 0.05
     yaw_rate_max_radps: float = 0.2
     hold_yaw_rad: float = 0.2
+    yaw_band_rad: float = 0.1
 
     _RANGES = {
         "lag_z_s": (0.0, 1.0, True),
-        "model_err_xy_mps": (0.0, 2.0, True), "model_err_z_mps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
+        "model_err_xy_mps": (0.0, 2.0, True), "model_err_z_mps": (0.0, 2.0, True),
+        "model_err_rate_radps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
         "tilt_margin_rad": (0.0, 0.3, True), "yaw_rate_max_radps": (0.0, 2.0, False),
-        "hold_yaw_rad": (0.0, math.pi, False),
+        "hold_yaw_rad": (0.0, math.pi, False), "yaw_band_rad": (0.0, 0.3, False),
     }
 
     def __post_init__(self) -> None:
@@ -85,7 +93,7 @@ MODEL_FIELDS = (
     # the attitude loop the horizontal rollout reproduces (config att_* fields, mixer headroom)
     "att_gain", "att_accel", "att_rate_limit", "att_rate_gain", "att_torque_accel", "motor_lag_s",
     "mix_arm_m", "rotor_max_n", "mass_kg", "inertia_xy",
-    "lag_z_s", "model_err_xy_mps", "model_err_z_mps",
+    "lag_z_s", "model_err_xy_mps", "model_err_z_mps", "model_err_rate_radps",
     # limits on the centre position (m): walls (y) and ground/ceiling (z)
     "y_lo", "y_hi", "z_lo", "z_hi",
     # disturbance toward each side (m/s^2) and the net braking away from it
@@ -96,7 +104,7 @@ MODEL_FIELDS = (
     "sphere_push_h", "sphere_push_v", "sphere_d_h", "sphere_d_v", "sphere_margin",
     # real-state checks
     "min_clear_ground", "min_clear_ceiling", "min_clear_wall", "tilt_max_rad",
-    "yaw_rate_max", "hold_yaw", "reserve_m",
+    "yaw_rate_max", "hold_yaw", "yaw_band", "reserve_m",
     "sphere_inside_limits",  # 1: the Case I sphere lies inside the surfaces' limits on the centre
 )
 M = {name: i for i, name in enumerate(MODEL_FIELDS)}
@@ -190,6 +198,7 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         # the motor lag, unless the parameter says more
         "lag_z_s": max(params.lag_z_s, 1.5 * config.motor_time_constant_s),
         "model_err_xy_mps": params.model_err_xy_mps, "model_err_z_mps": params.model_err_z_mps,
+        "model_err_rate_radps": params.model_err_rate_radps,
         "y_lo": ds[idx["wall_left"]] + el + mg,
         "y_hi": config.tunnel_width_m - ds[idx["wall_right"]] - el - mg,
         "z_lo": ds[idx["ground"]] + ev + mg,
@@ -206,6 +215,7 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "min_clear_ground": ds[idx["ground"]], "min_clear_ceiling": ds[idx["ceiling"]],
         "min_clear_wall": ds[idx["wall_left"]], "tilt_max_rad": tilt,
         "yaw_rate_max": params.yaw_rate_max_radps, "hold_yaw": params.hold_yaw_rad,
+        "yaw_band": params.yaw_band_rad,
         "reserve_m": params.reserve_m,
     }
     # Case I: the horizontal push delivered at any vertical command (the walls' push), the
