@@ -5,14 +5,17 @@ Counts over 100 seeds are in bench/shield_safety.py; docs/shield.md states the c
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import tunnel_env  # noqa: F401
 from tests import adversaries as adv
+from tunnel_env.info import TERMINATION_NAMES
 from tunnel_env.safety import certificate as C
-from tunnel_env.safety.certificate import _candidate, obs_index, pack_state
+from tunnel_env.safety.certificate import YAW_TRACK_RAD, _candidate, obs_index, pack_state
 from tunnel_env.safety.model import ShieldParams, build_model
 from tunnel_env.shield import CBFShield, CBFShieldVector
 
@@ -123,6 +126,55 @@ def test_yaw_rate_is_held_within_its_bound():
         _, _, _, _, info = env.step(np.array([0.0, 0.0, 0.0, 1.0]))
         assert abs(env._yaw_ref[0, 0]) <= limit + 1e-9
     assert abs(env.unwrapped.state_vector[tunnel_env.dynamics.S_YAWREF]) <= limit + 1e-9
+
+
+def test_yaw_reference_waits_for_a_lagging_yaw():
+    """Random full yaw commands while full roll, pitch and collective reversals starve the
+    yaw torque (wind at its bound): the yaw never falls more than YAW_TRACK_RAD behind its reference, and once
+    it lags by more than yaw_band_rad the shield never lets the reference's rate run
+    further ahead of the yaw's."""
+    env = _shielded("proximity", wind_std_mps2=50.0)
+    env.reset(seed=0)
+    band, r_max, worst, lagging = env.params.yaw_band_rad, env.params.yaw_rate_max_radps, 0.0, 0
+    rng = np.random.default_rng(2)
+    for k in range(200):
+        o = env._obs.astype(float)
+        lag = math.remainder(env._yaw_ref[0, 1] - o[8], 2 * math.pi)
+        yaw_dot = (o[10] * math.sin(o[6]) + o[11] * math.cos(o[6])) / math.cos(o[7])
+        step = env.unwrapped.config.control_dt_s * 1.0  # the rate change of a full yaw command
+        slowest, fastest = env._yaw_ref[0, 0] - step, env._yaw_ref[0, 0] + step
+        side = 1.0 if (k // 3) % 2 else -1.0
+        _, _, term, trunc, info = env.step(np.array([side, -side, side, rng.choice([-1.0, 1.0])]))
+        worst = max(worst, abs(lag))
+        if lag > band:
+            lagging += 1
+            assert env._yaw_ref[0, 0] <= max(yaw_dot, -r_max, slowest) + 1e-6
+        elif lag < -band:
+            lagging += 1
+            assert env._yaw_ref[0, 0] >= min(yaw_dot, r_max, fastest) - 1e-6
+        if term or trunc:
+            break
+    assert lagging > 0 and worst <= YAW_TRACK_RAD
+
+
+@pytest.mark.parametrize("task", ["hover", "proximity"])
+def test_speed_along_the_tunnel_is_governed(task):
+    """A full push held along the tunnel, wind at its bound: the speed stays near
+    speed_along_max_mps (not the env's 10 m/s loss of control), every step certified,
+    until the vehicle leaves through the open end."""
+    env = _shielded(task, wind_std_mps2=50.0)
+    obs, _ = env.reset(seed=0)
+    limit, top = env.params.speed_along_max_mps, 0.0
+    for _ in range(400):
+        obs, _, term, trunc, info = env.step(np.array([1.0, 0.0, 0.0, 0.0]))
+        top = max(top, abs(float(obs[3])))
+        assert info["shield_certified"]
+        if term or trunc:
+            break
+    assert TERMINATION_NAMES[int(info["termination"])] == "left_tunnel"
+    assert limit - 0.5 < top < limit + 0.5
+    with pytest.raises(ValueError, match="speed_along_max_mps"):
+        _shielded(task, max_speed_mps=2.0)
 
 
 def test_safe_hover_is_not_fought():

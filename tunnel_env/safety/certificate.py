@@ -40,7 +40,7 @@ _M_ARM, _M_TMAX, _M_MASS, _M_IXY = M["mix_arm_m"], M["rotor_max_n"], M["mass_kg"
 _M_LAGZ = M["lag_z_s"]
 _M_VERRH, _M_VERRZ, _M_WERR = M["model_err_xy_mps"], M["model_err_z_mps"], M["model_err_rate_radps"]
 _M_YLO, _M_YHI, _M_ZLO, _M_ZHI = M["y_lo"], M["y_hi"], M["z_lo"], M["z_hi"]
-_M_DA = M["d_along"]
+_M_DA, _M_VALONG = M["d_along"], M["speed_along_max"]
 _M_DW, _M_BW, _M_DG, _M_BG, _M_DC, _M_BC = (M["d_wall"], M["brake_wall"], M["d_ground"],
                                            M["brake_ground"], M["d_ceiling"], M["brake_ceiling"])
 _M_SUC, _M_UPMAX = M["suction_ceiling"], M["climb_max_mps2"]
@@ -59,7 +59,11 @@ OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "cl
 # turns away from its target (measured: at 0.8 rad off, a wall push was delivered toward
 # the wall for a second). Beyond this the state is outside the model (rad).
 YAW_TRACK_RAD = 0.3
-BRACKET = 1.0 / 64.0  # the closest certified point on the segment is found to this fraction of it
+BRACKET = 1.0 / 64.0
+# The speed governor (Cases II and III): command along the motion per m/s of speed left
+# (1/s), and how far ahead the present tilt's push is counted (s, about the attitude
+# loop's reversal time).
+SPEED_GAIN, SPEED_LEAD_S = 2.0, 0.15  # the closest certified point on the segment is found to this fraction of it
 _N_ROLL = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
 _FM = {"contract", "arcp"}
 
@@ -256,11 +260,10 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
     e2 = -(cs[11] - e0) + 0.5 * d_x * t0 * t0
     e3 = (cs[12] + e0) + 0.5 * d_y * t0 * t0
     e4 = -(cs[13] - e0) + 0.5 * d_y * t0 * t0
-    ew = mv[_M_WERR]  # the tilt rate's model error, toward each side
-    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3] + ew, cs[4]
-    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3] - ew, cs[4]
-    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8] + ew, cs[9]
-    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8] - ew, cs[9]
+    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3], cs[4]
+    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3], cs[4]
+    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8], cs[9]
+    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8], cs[9]
     tau = t0
     vq1 = vq2 = vq3 = vq4 = 0.0
     on1 = on2 = on3 = on4 = True
@@ -637,6 +640,16 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             m_sphere = m_backup  # the chosen point is certified exactly when the backup is
     # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
     covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and m_sphere >= 0.0
+    # Cases II and III: a governor on the speed along the tunnel (not a surface, so not part
+    # of the certificate; Case I's sphere bounds it): the command along the motion may not
+    # exceed SPEED_GAIN times the speed left below speed_along_max, the speed taken where
+    # the present tilt is about to carry it (SPEED_LEAD_S ahead).
+    if radius == 0.0:
+        v_ahead = vx + g * math.tan(tx) * SPEED_LEAD_S
+        cap = SPEED_GAIN * (mv[_M_VALONG] - abs(v_ahead))
+        if v_ahead * ux > 0.0 and abs(ux) > cap:
+            ux = math.copysign(1.0, ux) * max(cap, -lx)
+            moved = True
     # Vertical: full push, the sign with the larger margin.
     m_z = np.inf if covered else _margin_z(uz, st, mv)
     if m_z < res:

@@ -31,8 +31,8 @@ class ShieldParams:
         over 0.1-0.8 s of full commands, docs/shield.md).
     :param model_err_z_mps: the same, vertical (m/s, [0, 2]).
     :param model_err_rate_radps: the rollout's error of the tilt rate at the end of the
-        candidate period, added toward every surface at the start of each backup (rad/s,
-        [0, 2]; measured, docs/shield.md).
+        candidate period, added toward each wall at the start of the walls' backups (rad/s,
+        [0, 2]; measured, docs/shield.md; the Case I sphere's backups carry none).
     :param margin_m: distance kept on top of each surface's safe distance and inside
         the Case I sphere (m, [0, 0.2]).
     :param reserve_m: the agent's action (and the closest replacement) must keep this much
@@ -44,6 +44,9 @@ class ShieldParams:
         model was measured with the yaw held; yaw commands that would exceed it are cut.
     :param hold_yaw_rad: beyond this |yaw| (rad, (0, pi]) the shield also cuts yaw
         commands that turn further away from yaw 0.
+    :param speed_along_max_mps: Cases II and III: the largest speed along the tunnel the
+        shield lets through (m/s, (0, 10], below the env's max_speed_mps; the open ends are
+        not surfaces, but a held push would end the episode by loss of control).
     :param yaw_band_rad: once the yaw reference leads the yaw by more than this (rad,
         (0, 0.3)), yaw commands that would let it run further ahead are cut.
     """
@@ -58,6 +61,7 @@ class ShieldParams:
     yaw_rate_max_radps: float = 0.2
     hold_yaw_rad: float = 0.2
     yaw_band_rad: float = 0.1
+    speed_along_max_mps: float = 3.0
 
     _RANGES = {
         "lag_z_s": (0.0, 1.0, True),
@@ -65,6 +69,7 @@ class ShieldParams:
         "model_err_rate_radps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
         "tilt_margin_rad": (0.0, 0.3, True), "yaw_rate_max_radps": (0.0, 2.0, False),
         "hold_yaw_rad": (0.0, math.pi, False), "yaw_band_rad": (0.0, 0.3, False),
+        "speed_along_max_mps": (0.0, 10.0, False),
     }
 
     def __post_init__(self) -> None:
@@ -105,6 +110,7 @@ MODEL_FIELDS = (
     # real-state checks
     "min_clear_ground", "min_clear_ceiling", "min_clear_wall", "tilt_max_rad",
     "yaw_rate_max", "hold_yaw", "yaw_band", "reserve_m",
+    "speed_along_max",  # Cases II and III: the speed along the tunnel kept (m/s)
     "sphere_inside_limits",  # 1: the Case I sphere lies inside the surfaces' limits on the centre
 )
 M = {name: i for i, name in enumerate(MODEL_FIELDS)}
@@ -215,7 +221,7 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "min_clear_ground": ds[idx["ground"]], "min_clear_ceiling": ds[idx["ceiling"]],
         "min_clear_wall": ds[idx["wall_left"]], "tilt_max_rad": tilt,
         "yaw_rate_max": params.yaw_rate_max_radps, "hold_yaw": params.hold_yaw_rad,
-        "yaw_band": params.yaw_band_rad,
+        "yaw_band": params.yaw_band_rad, "speed_along_max": params.speed_along_max_mps,
         "reserve_m": params.reserve_m,
     }
     # Case I: the horizontal push delivered at any vertical command (the walls' push), the
@@ -243,6 +249,9 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
                                              and vals["z_lo"] <= zc - r and zc + r <= vals["z_hi"])
     for k, v in vals.items():
         m[M[k]] = v
+    if params.speed_along_max_mps >= config.max_speed_mps:
+        raise ValueError(f"ShieldParams.speed_along_max_mps={params.speed_along_max_mps} must be below the env's "
+                         f"max_speed_mps={config.max_speed_mps} (beyond it the episode ends by loss of control)")
     if vals["brake_wall"] <= 0:
         raise ValueError(f"no braking left toward the walls after the disturbance: "
                          f"{vals['brake_wall']:.3f} m/s^2")
