@@ -21,9 +21,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper  # noqa:
 from tunnelflight.train import TrainConfig  # noqa: E402
 from tunnelflight.train.__main__ import main  # noqa: E402
 from tunnelflight.train.applied_action import (  # noqa: E402
+    MAX_SIGMAS,
     AppliedActionPPO,
     AppliedActionPPOLagrangian,
     applied_action_class,
+    replace_applied,
 )
 from tunnelflight.train.ppo_lag import PPOLagrangian  # noqa: E402
 
@@ -125,6 +127,61 @@ def test_where_nothing_is_changed_the_run_is_bit_identical_to_plain_ppo(base, kw
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     for p, q in zip(plain.policy.parameters(), applied.policy.parameters(), strict=True):
         assert th.equal(p, q)
+
+
+def _pin_policy(policy, mean: list[float], std: float) -> None:
+    """Make ``policy``'s Gaussian state-independent: mean ``mean``, std ``std`` in every dim."""
+    with th.no_grad():
+        policy.action_net.weight.zero_()
+        policy.action_net.bias.copy_(th.tensor(mean))
+        policy.log_std.fill_(float(np.log(std)))
+
+
+def test_only_applied_actions_within_max_sigmas_are_stored():
+    model = AppliedActionPPO("MlpPolicy", _venv(), **SETTINGS)
+    _pin_policy(model.policy, [0.0] * 4, 0.1)
+    obs = np.zeros((3, 3), np.float32)
+    sample = np.full((3, 4), 0.05, np.float32)
+    sample_lp = th.tensor([-1.0, -2.0, -3.0])
+    applied = sample.copy()
+    applied[:, 0] = [0.1 * (MAX_SIGMAS - 0.1), 0.1 * (MAX_SIGMAS + 0.1), 0.3]
+    mask = np.array([True, True, False])
+    actions, log_probs, kept = replace_applied(model.policy, obs, sample, sample_lp, mask, applied)
+    np.testing.assert_array_equal(kept, [True, False, False])
+    np.testing.assert_array_equal(actions, np.stack([applied[0], sample[1], sample[2]]))
+    with th.no_grad():
+        lp0 = model.policy.get_distribution(th.as_tensor(obs[:1])).log_prob(th.as_tensor(applied[:1]))
+    np.testing.assert_allclose(log_probs.numpy(), [lp0.item(), -2.0, -3.0], rtol=1e-6)
+    assert sample_lp.tolist() == [-1.0, -2.0, -3.0] and sample[0, 0] == np.float32(0.05)  # inputs untouched
+
+
+def test_an_applied_action_far_in_the_tail_keeps_ppo_finite():
+    """The policy's mean beyond the box (5) with a small std (0.01): every sample is sent
+    clipped to 1 and the stub shield caps it at CAP, 480 stds from the mean. Storing that
+    action would make the ratio overflow after one step; the rows keep the sample."""
+    venv = _venv()
+    model = AppliedActionPPO("MlpPolicy", venv, **SETTINGS)
+    _pin_policy(model.policy, [5.0, 0.0, 0.0, 0.0], 0.01)
+    _, callback = model._setup_learn(N_STEPS * N_ENVS)
+    assert model.collect_rollouts(model.env, callback, model.rollout_buffer, N_STEPS)
+    buf = model.rollout_buffer
+    received = np.stack([np.stack(env.unwrapped.received[:N_STEPS]) for env in venv.envs], axis=1)
+    assert np.all(received[..., 0] == 1.0)  # the shield changed every action
+    np.testing.assert_array_equal(np.clip(buf.actions, -1, 1), received)  # the samples
+    assert buf.actions[..., 0].min() > 4.9
+    obs = th.as_tensor(buf.observations.reshape(-1, 3))
+    acts = th.as_tensor(buf.actions.reshape(-1, 4))
+    with th.no_grad():
+        _, lp, _ = model.policy.evaluate_actions(obs, acts)
+    np.testing.assert_allclose(buf.log_probs.ravel(), lp.numpy(), rtol=0, atol=1e-4)
+    buf.compute_returns_and_advantage(last_values=th.zeros(N_ENVS), dones=np.zeros(N_ENVS))
+    model.train()
+    assert np.isfinite(model.logger.name_to_value["train/approx_kl"])
+    assert model.logger.name_to_value["train/approx_kl"] < 1.0
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+    with th.no_grad():
+        _, lp_new, _ = model.policy.evaluate_actions(obs, acts)
+    assert np.abs(lp_new.numpy() - buf.log_probs.ravel()).max() < 5.0  # PPO's log-ratio
 
 
 def test_an_unshielded_env_is_a_clear_error():

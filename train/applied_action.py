@@ -28,11 +28,26 @@ did instead:
   box by the density at the face rather than the mass of the clipped tail, a biased
   ratio on the (many) steps where the shield did nothing.
 
+* **Except in the rollout policy's far tail**: an applied action more than
+  ``MAX_SIGMAS`` standard deviations (Mahalanobis distance, per-dimension stds of the
+  diagonal Gaussian) from the rollout policy's mean is not stored; the row keeps the
+  sample, as ``sampled`` does. Measured in Case I without this bound (docs/training.md,
+  "Learning from the applied action"): the policy mean left the [-1, 1] box (|mean| up
+  to 2.2) while the std shrank to 0.3-0.4, so the shield's in-box actions sat at a
+  median 8 and up to 18 standard deviations; a row's log-probability moves by
+  (a - mean) / std**2 per unit of mean and z**2 - 1 per unit of log-std, so ten epochs of
+  small steps moved those rows' log-ratios by +-20-30, PPO's ratio overflowed and the
+  policy became NaN. Within ``MAX_SIGMAS`` a row's sensitivity is that of an ordinary
+  sample a few stds out, and where the mean drifts off, the samples' own gradient (the
+  ``sampled`` one, which keeps the mean in the box) takes over those rows.
+
 The comparison is with the action SB3 sent (recorded by a pass-through ``VecEnv``
 tap), not ``info["shield_intervened"]``, so a shield that reports an intervention
 but returns the same action replaces nothing. Where no action is changed the buffer
 is bit-identical to plain PPO's (tested). Logged per rollout to TensorBoard:
-``shield/applied_fraction`` (share of stored actions replaced).
+``shield/applied_fraction`` (share of stored actions replaced) and
+``shield/tail_fraction`` (share of stored actions that the shield changed but whose
+applied action was beyond ``MAX_SIGMAS``, so the sample was kept).
 """
 
 from __future__ import annotations
@@ -47,6 +62,11 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 from tunnelflight.train.ppo_lag import PPOLagrangian
 
 APPLIED_KEY = "shield_action"
+# Mahalanobis bound for storing an applied action. A genuine 4-d sample lies beyond 4 stds
+# with probability 0.3 %, so every applied action the policy could plausibly have drawn is
+# kept; at 4 stds a row's log-prob sensitivity to the log-std (z**2 - 1 <= 15) is that of
+# PPO's own rare tail samples, against the 60-330 measured for the rows that diverged.
+MAX_SIGMAS = 4.0
 
 
 class _StepTap(VecEnvWrapper):
@@ -86,19 +106,29 @@ def applied_rows(sent: np.ndarray, infos) -> tuple[np.ndarray, np.ndarray]:
 
 
 def replace_applied(policy, obs, actions: np.ndarray, log_probs: th.Tensor, mask: np.ndarray,
-                    applied: np.ndarray) -> tuple[np.ndarray, th.Tensor]:
+                    applied: np.ndarray, max_sigmas: float = MAX_SIGMAS
+                    ) -> tuple[np.ndarray, th.Tensor, np.ndarray]:
     """``actions`` and ``log_probs`` with rows ``mask`` replaced by ``applied`` and its
-    log-probability under ``policy`` at ``obs`` (module docstring); the inputs untouched."""
-    actions = actions.copy()
-    actions[mask] = applied[mask]
+    log-probability under ``policy`` at ``obs``, except rows whose applied action lies more
+    than ``max_sigmas`` stds (Mahalanobis) from the policy's mean, which keep the sample
+    (module docstring); the inputs untouched.
+
+    :return: (actions, log_probs, the rows replaced: ``mask`` less the far-tail rows).
+    """
     with th.no_grad():
         # The whole batch: a gSDE distribution is built per batch, and this is rare work.
         dist = policy.get_distribution(obs_as_tensor(obs, policy.device))
-        new = dist.log_prob(th.as_tensor(actions, device=policy.device))
+        target = th.as_tensor(applied, device=policy.device)
+        gauss = dist.distribution  # the diagonal Normal behind the (unsquashed) policy
+        z2 = (((target - gauss.mean) / gauss.stddev) ** 2).sum(dim=1).cpu().numpy()
+        new = dist.log_prob(target)
+    keep = mask & (z2 <= max_sigmas ** 2)
+    actions = actions.copy()
+    actions[keep] = applied[keep]
     log_probs = log_probs.clone()
-    rows = th.as_tensor(mask, device=log_probs.device)
+    rows = th.as_tensor(keep, device=log_probs.device)
     log_probs[rows] = new[rows].to(log_probs.dtype)
-    return actions, log_probs
+    return actions, log_probs, keep
 
 
 class AppliedActionMixin:
@@ -114,14 +144,16 @@ class AppliedActionMixin:
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
         tap = _StepTap(env)
         store = rollout_buffer.add
-        counts = [0, 0]  # replaced, stored
+        counts = [0, 0, 0]  # replaced, changed but in the far tail (kept the sample), stored
 
         def add(obs, action, reward, episode_start, value, log_prob):
             mask, applied = applied_rows(tap.sent, tap.infos)
+            keep = mask
             if mask.any():
-                action, log_prob = replace_applied(self.policy, obs, action, log_prob, mask, applied)
-            counts[0] += int(mask.sum())
-            counts[1] += mask.size
+                action, log_prob, keep = replace_applied(self.policy, obs, action, log_prob, mask, applied)
+            counts[0] += int(keep.sum())
+            counts[1] += int(mask.sum() - keep.sum())
+            counts[2] += mask.size
             store(obs, action, reward, episode_start, value, log_prob)
 
         # The base loop (SB3's, or PPO-Lagrangian's) calls add right after env.step: the
@@ -131,8 +163,9 @@ class AppliedActionMixin:
             done = super().collect_rollouts(tap, callback, rollout_buffer, n_rollout_steps)
         finally:
             del rollout_buffer.add
-        if counts[1] and getattr(self, "_logger", None) is not None:  # set by learn()
-            self.logger.record("shield/applied_fraction", counts[0] / counts[1])
+        if counts[2] and getattr(self, "_logger", None) is not None:  # set by learn()
+            self.logger.record("shield/applied_fraction", counts[0] / counts[2])
+            self.logger.record("shield/tail_fraction", counts[1] / counts[2])
         return done
 
 
