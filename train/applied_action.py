@@ -27,19 +27,18 @@ did instead:
   one. Storing the clipped action there instead would score every sample beyond the
   box by the density at the face rather than the mass of the clipped tail, a biased
   ratio on the (many) steps where the shield did nothing.
-
-* **Except in the rollout policy's far tail**: an applied action more than
-  ``MAX_SIGMAS`` standard deviations (Mahalanobis distance, per-dimension stds of the
-  diagonal Gaussian) from the rollout policy's mean is not stored; the row keeps the
-  sample, as ``sampled`` does. Measured in Case I without this bound (docs/training.md,
-  "Learning from the applied action"): the policy mean left the [-1, 1] box (|mean| up
-  to 2.2) while the std shrank to 0.3-0.4, so the shield's in-box actions sat at a
-  median 8 and up to 18 standard deviations; a row's log-probability moves by
-  (a - mean) / std**2 per unit of mean and z**2 - 1 per unit of log-std, so ten epochs of
-  small steps moved those rows' log-ratios by +-20-30, PPO's ratio overflowed and the
-  policy became NaN. Within ``MAX_SIGMAS`` a row's sensitivity is that of an ordinary
-  sample a few stds out, and where the mean drifts off, the samples' own gradient (the
-  ``sampled`` one, which keeps the mean in the box) takes over those rows.
+* **Except in the rollout policy's far tail**: where the applied action lies more than
+  ``MAX_SIGMAS`` standard deviations (Mahalanobis distance under the diagonal Gaussian)
+  from the rollout policy's mean, the row keeps the sample and its log-probability, as
+  ``sampled`` does. Without this bound Case I diverged on every seed: the policy mean
+  left the [-1, 1] box (|mean| averaging up to 2.15 on a dimension), where the env sees only
+  the clipped sample, while the std shrank to 0.3-0.5, so the shield's in-box actions
+  sat a median 8 and up to 18 stds out; a row's log-probability moves by
+  (a - mean) / std**2 per unit of mean and by z**2 - 1 per unit of log-std, so ten
+  epochs of small steps moved those rows' log-ratios by +-20-30 and PPO's ratio
+  overflowed. Within the bound a row is as sensitive as one of PPO's own tail samples.
+  The bound changes what is learned: by 600k steps most changed rows are far-tail rows
+  (measured in docs/training.md, "Learning from the applied action").
 
 The comparison is with the action SB3 sent (recorded by a pass-through ``VecEnv``
 tap), not ``info["shield_intervened"]``, so a shield that reports an intervention
@@ -65,7 +64,7 @@ APPLIED_KEY = "shield_action"
 # Mahalanobis bound for storing an applied action. A genuine 4-d sample lies beyond 4 stds
 # with probability 0.3 %, so every applied action the policy could plausibly have drawn is
 # kept; at 4 stds a row's log-prob sensitivity to the log-std (z**2 - 1 <= 15) is that of
-# PPO's own rare tail samples, against the 60-330 measured for the rows that diverged.
+# PPO's own rare tail samples, against 63-334 (z = 8-18) for the rows that diverged.
 MAX_SIGMAS = 4.0
 
 
