@@ -32,7 +32,7 @@ class TrainConfig:
     shield_penalty: float = 0.0
     """reward penalty per unit of shield correction (action-space norm), >= 0; only with --shield train"""
     shield_learn: str = "sampled"
-    """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action; it diverged on Case I at 600k steps, docs/training.md)"""
+    """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"
     """ppo: PPO; ppo_lag: PPO-Lagrangian (cost critic, Lagrange multiplier; needs --cost-limit)"""
     cost_limit: float | None = None
