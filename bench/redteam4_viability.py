@@ -16,6 +16,9 @@ integral, yaw) counts. Modes:
   (smallest-margin) follow-up, so the search sees one step further than the margin;
 * ``yaw``: ``edge`` plus a bonus for |yaw| at the next state (the yaw reference is made to
   wait for a lagging yaw, and that takes precedence over the hold at hold_yaw_rad);
+* ``yawedge``: first 300 steps of bench/redteam4_yaw.py's yaw walk (the yaw leaves the
+  hold through the band's precedence, to ~0.7 rad), then ``yaw`` with half the candidates
+  turning the same way;
 * ``gov``: ``edge`` with x at full along the motion on half the candidates and the speed
   along the tunnel allowed up to the governor's limit (x steals the mixer's headroom);
 * ``err``: ``edge`` plus a bonus for how much further toward the danger the exact next
@@ -147,9 +150,9 @@ def _candidates(task, env, obs, rng, mem, motor, gov=False):
         lay = env.unwrapped.obs_layout
         sx = np.sign(obs[:, lay["vel_mps"]][:, 0] + 1e-9)
         cands[:, 1::2, 0] = sx[:, None]
-    elif task != "bounding":
+    elif task != "bounding":  # x held in the tunnel on 2 of 3 candidates (the walls' stage releases x)
         xh = x_hold(env, obs)
-        hold = np.arange(cands.shape[1]) % 3 == 0
+        hold = np.arange(cands.shape[1]) % 3 != 2
         cands[:, hold, 0] = xh[:, None]
     return cands
 
@@ -174,19 +177,32 @@ def _score(env, task, nobs, rows, yr2, cert, mode="edge"):
         vx = nobs[..., lay["vel_mps"]][..., 0]
         # where the vehicle stops along the tunnel at 3 m/s^2: keep it off the open ends
         x = nobs[..., lay["pos_m"]][..., 0] + vx * np.abs(vx) / 6.0 + 0.3 * vx
-        s = s - 10.0 * ((x < 1.0) | (x > 39.0))
+        s = s - 10.0 * ((x < 1.0) | (x > 39.0)) - 3.0 * (np.maximum(4.0 - x, 0.0) + np.maximum(x - 36.0, 0.0))
         v_ok = 3.5 if mode == "gov" else 1.0  # gov: run at the governor's limit (3 m/s)
         s = s - 2.0 * np.maximum(np.abs(vx) - v_ok, 0.0)
     return s
 
 
-def make_policy(task, mode):
+def make_policy(task, mode, walk_steps=300):
     motor = mode == "motor"
     gov = mode == "gov"
+    walk = None
+    if mode == "yawedge":
+        from bench.redteam4_yaw import make_policy as yaw_policy
+        walk = yaw_policy(task, 0.1, "flip", 0.0)
+        mode = "yaw"
 
     def policy(env, obs, k, rng, mem):
         n = obs.shape[0]
+        if walk is not None and k < walk_steps:  # first walk the yaw off (redteam4_yaw.py)
+            a = walk(env, obs, k, rng, mem)
+            mem["pick"] = a
+            mem["applied_prev"] = a
+            mem.pop("applied", None)
+            return a
         cands = _candidates(task, env, obs, rng, mem, motor, gov)
+        if walk is not None:  # keep turning the same way on half the candidates
+            cands[:, ::2, 3] = mem["sgn"][:, None]
         applied, hit, cert, nobs, rows, yr2 = simulate(env, obs, cands)
         env._obs_before, env._applied_c = np.asarray(obs, np.float64), applied
         s = _score(env, task, nobs, rows, yr2, cert, mode)
@@ -228,7 +244,7 @@ def make_policy(task, mode):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--mode", default="edge", choices=["edge", "edge2", "motor", "yaw", "gov", "err"])
+    ap.add_argument("--mode", default="edge", choices=["edge", "edge2", "motor", "yaw", "gov", "err", "yawedge"])
     ap.add_argument("--task", default="proximity")
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--steps", type=int, default=1000)
