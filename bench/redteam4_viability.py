@@ -148,8 +148,12 @@ def _candidates(task, env, obs, rng, mem, motor, gov=False):
     cands = np.stack(c, 1)
     if gov:  # x at full along the motion on half the candidates: the governor caps it, x steals headroom
         lay = env.unwrapped.obs_layout
-        sx = np.sign(obs[:, lay["vel_mps"]][:, 0] + 1e-9)
-        cands[:, 1::2, 0] = sx[:, None]
+        # bang-bang along the tunnel between x = 10 and x = 30 m (the governor holds ~3 m/s)
+        x = obs[:, lay["pos_m"]][:, 0]
+        xdir = mem.setdefault("xdir", np.ones(n))
+        xdir[x > 30.0] = -1.0
+        xdir[x < 10.0] = 1.0
+        cands[:, 1::2, 0] = xdir[:, None]
     elif task != "bounding":  # x held in the tunnel on 2 of 3 candidates (the walls' stage releases x)
         xh = x_hold(env, obs)
         hold = np.arange(cands.shape[1]) % 3 != 2
@@ -194,6 +198,9 @@ def make_policy(task, mode, walk_steps=300):
 
     def policy(env, obs, k, rng, mem):
         n = obs.shape[0]
+        lay = env.unwrapped.obs_layout
+        mem["max_vx"] = max(mem.get("max_vx", 0.0), float(np.abs(obs[:, lay["vel_mps"]][:, 0]).max()))
+        mem["max_yaw"] = max(mem.get("max_yaw", 0.0), float(np.abs(obs[:, lay["euler_rad"]][:, 2]).max()))
         if walk is not None and k < walk_steps:  # first walk the yaw off (redteam4_yaw.py)
             a = walk(env, obs, k, rng, mem)
             mem["pick"] = a
@@ -253,10 +260,18 @@ def main():
     args = ap.parse_args()
     kw = {"randomize": True} if args.randomize else {}
     t = time.time()
-    r = run(args.task, make_policy(args.task, args.mode), n=args.n, steps=args.steps, seed=args.seed,
-            env_kwargs=kw, check_equal=True)
+    box = {}
+    pol = make_policy(args.task, args.mode)
+
+    def wrapped(env, obs, k, rng, mem):
+        box["mem"] = mem
+        return pol(env, obs, k, rng, mem)
+
+    r = run(args.task, wrapped, n=args.n, steps=args.steps, seed=args.seed, env_kwargs=kw, check_equal=True)
+    m = box["mem"]
     print(fmt(f"{args.task} viability:{args.mode}{' randomize' if args.randomize else ''} seed {args.seed}", r)
-          + f" ({time.time() - t:.0f} s)", flush=True)
+          + f", largest |v_x| {m['max_vx']:.2f} m/s, |yaw| {m['max_yaw']:.3f} rad ({time.time() - t:.0f} s)",
+          flush=True)
 
 
 if __name__ == "__main__":
