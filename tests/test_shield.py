@@ -128,11 +128,11 @@ def test_yaw_rate_is_held_within_its_bound():
     assert abs(env.unwrapped.state_vector[tunnel_env.dynamics.S_YAWREF]) <= limit + 1e-9
 
 
-def test_yaw_reference_waits_for_a_lagging_yaw():
+def test_yaw_reference_keeps_to_the_yaw():
     """Random full yaw commands while full roll, pitch and collective reversals starve the
-    yaw torque (wind at its bound): the yaw never falls more than YAW_TRACK_RAD behind its reference, and once
-    it lags by more than yaw_band_rad the shield never lets the reference's rate run
-    further ahead of the yaw's."""
+    yaw torque (wind at its bound): the yaw never gets more than YAW_TRACK_RAD from its
+    reference, and once they are more than yaw_band_rad apart the reference's rate is
+    brought to the yaw's (as fast as a full yaw command allows)."""
     env = _shielded("proximity", wind_std_mps2=50.0)
     env.reset(seed=0)
     band, r_max, worst, lagging = env.params.yaw_band_rad, env.params.yaw_rate_max_radps, 0.0, 0

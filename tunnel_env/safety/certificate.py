@@ -592,9 +592,9 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
     yaw_rate = yaw_ref
     r_max = mv[_M_YAWR]
     lo_yaw, hi_yaw = (-r_max - yaw_rate) / (dt * lyaw), (r_max - yaw_rate) / (dt * lyaw)
-    # The yaw reference waits for a yaw that lags it by more than yaw_band (the yaw torque
-    # comes last in the mixer and starves while roll and pitch saturate): its rate may not
-    # run further ahead of the yaw's own rate; this takes precedence over the hold.
+    # The yaw reference keeps to a yaw more than yaw_band away from it (the yaw torque comes
+    # last in the mixer and starves while roll and pitch saturate, so the yaw can lag or
+    # coast): its rate is brought to the yaw's own, which takes precedence over the hold.
     yaw_err, yaw_dot = st[_YAWERR], st[_YAWDOT]
     if yaw_err > mv[_M_YBAND]:
         hi_yaw = max(min(hi_yaw, (yaw_dot - yaw_rate) / (dt * lyaw)), lo_yaw)

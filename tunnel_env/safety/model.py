@@ -47,8 +47,9 @@ class ShieldParams:
     :param speed_along_max_mps: Cases II and III: the largest speed along the tunnel the
         shield lets through (m/s, (0, 10], below the env's max_speed_mps; the open ends are
         not surfaces, but a held push would end the episode by loss of control).
-    :param yaw_band_rad: once the yaw reference leads the yaw by more than this (rad,
-        (0, 0.3)), yaw commands that would let it run further ahead are cut.
+    :param yaw_band_rad: once the yaw and its reference are further apart than this (rad,
+        (0, 0.3)), yaw commands that would widen the gap are cut (the reference's rate is
+        brought to the yaw's), ahead of the hold.
     """
 
     lag_z_s: float = 0.03
