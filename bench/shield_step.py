@@ -32,6 +32,13 @@ TASKS = ("bounding", "proximity")
 WIND_AT_BOUND = {"wind_std_mps2": 50.0}
 
 
+def _env_id() -> str:
+    """The tree's env id: trees from before the -v1 bump register only TunnelFlight-v0."""
+    import tunnel_env  # noqa: F401
+
+    return "TunnelFlight-v1" if "TunnelFlight-v1" in gym.envs.registry else "TunnelFlight-v0"
+
+
 def vector_rates(task: str, num_envs: int, steps: int) -> tuple[float, float]:
     """(unshielded, shielded) env-steps/s of the native vector env, one after the other."""
     import tunnel_env  # noqa: F401
@@ -39,7 +46,7 @@ def vector_rates(task: str, num_envs: int, steps: int) -> tuple[float, float]:
 
     out = []
     for shielded in (False, True):
-        env = gym.make_vec("TunnelFlight-v1", num_envs=num_envs, vectorization_mode="vector_entry_point",
+        env = gym.make_vec(_env_id(), num_envs=num_envs, vectorization_mode="vector_entry_point",
                            task=task, **WIND_AT_BOUND)
         if shielded:
             env = CBFShieldVector(env)
@@ -60,7 +67,7 @@ def single_filter_us(task: str, steps: int = 300) -> tuple[float, float]:
     import tunnel_env  # noqa: F401
     from tunnel_env.shield import CBFShield
 
-    env = CBFShield(gym.make("TunnelFlight-v1", task=task, **WIND_AT_BOUND))
+    env = CBFShield(gym.make(_env_id(), task=task, **WIND_AT_BOUND))
     inner = env.core.filter
     times = []
 
