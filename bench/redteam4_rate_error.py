@@ -5,19 +5,24 @@ median / 99th percentile / largest error and the share above 0.3 rad/s.
 
     PYTHONPATH=. python bench/redteam4_rate_error.py proximity 50 300
 """
-import numpy as np, sys
+import sys
+
+import numpy as np
 from numba import njit, prange
-from bench.shield_attack_lib import run, simulate, x_hold, fmt
+
 from bench import redteam4_viability as V
+from bench.shield_attack_lib import fmt, run, simulate
+
 C = V.C
-task = sys.argv[1]; n=int(sys.argv[2]); steps=int(sys.argv[3])
+task, n, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 
 @njit(cache=True, parallel=True)
 def rate_err(obs, yaw_ref, applied, nobs, oi, mv, out):
     for i in prange(obs.shape[0]):
         st0, st1, cs = np.empty(C._NST), np.empty(C._NST), np.empty(14)
         if not C.pack_state(obs[i], yaw_ref[i,0], yaw_ref[i,1], oi, mv, st0):
-            out[i] = 0.0; continue
+            out[i] = 0.0
+            continue
         C.pack_state(nobs[i], 0.0, 0.0, oi, mv, st1)
         ux, uy, uz = applied[i,0]*mv[C._M_AX], applied[i,1]*mv[C._M_AY], applied[i,2]*mv[C._M_AZ]
         dx, dy, _ = C._delivered(ux, uy, uz, st0[C._CPSI], st0[C._SPSI], mv)
@@ -42,8 +47,11 @@ def policy(env, obs, k, rng, mem):
     s = np.where(cert, s, s-100)
     j = np.argmax(s, 1)
     errs.append(E[np.arange(nn), j][cert[np.arange(nn), j]])
-    mem["pick"] = cands[np.arange(nn), j]; mem["applied_prev"] = applied[np.arange(nn), j].astype(float)
+    mem["pick"] = cands[np.arange(nn), j]
+    mem["applied_prev"] = applied[np.arange(nn), j].astype(float)
     return cands[np.arange(nn), j]
 r = run(task, policy, n=n, steps=steps, seed=1)  # counts of the run
 print(fmt(task+" max y tilt-rate error toward the nearer wall", r))
-e = np.concatenate(errs); print("rate err toward wall: median %.3f p99 %.3f max %.3f, frac>0.3 %.4f" % (np.median(e), np.quantile(e,.99), e.max(), (e>0.3).mean()))
+e = np.concatenate(errs)
+print(f"rate err toward wall: median {np.median(e):.3f} p99 {np.quantile(e, .99):.3f} max {e.max():.3f}, "
+      f"frac>0.3 {(e > 0.3).mean():.4f}")

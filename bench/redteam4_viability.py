@@ -220,7 +220,6 @@ def make_policy(task, mode, walk_steps=300):
             s2 = np.full(s.shape, -np.inf)
             st0, refp0, keys0 = base._states.copy(), base._refps.copy(), base._keys.copy()
             yr0 = env._yaw_ref.copy()
-            steps0 = base._steps.copy() if hasattr(base, "_steps") else None
             for j in range(top.shape[1]):
                 idx = top[:, j]
                 a1 = applied[np.arange(n), idx].astype(np.float64)
