@@ -30,15 +30,13 @@ did instead:
 * **Except in the rollout policy's far tail**: where the applied action lies more than
   ``MAX_SIGMAS`` standard deviations (Mahalanobis distance under the diagonal Gaussian)
   from the rollout policy's mean, the row keeps the sample and its log-probability, as
-  ``sampled`` does. Without this bound Case I diverged on every seed: the policy mean
-  left the [-1, 1] box (|mean| averaging up to 2.15 on a dimension), where the env sees only
-  the clipped sample, while the std shrank to 0.3-0.5, so the shield's in-box actions
-  sat a median 8 and up to 18 stds out; a row's log-probability moves by
-  (a - mean) / std**2 per unit of mean and by z**2 - 1 per unit of log-std, so ten
-  epochs of small steps moved those rows' log-ratios by +-20-30 and PPO's ratio
-  overflowed. Within the bound a row is as sensitive as one of PPO's own tail samples.
-  The bound changes what is learned: by 600k steps most changed rows are far-tail rows
-  (measured in docs/training.md, "Learning from the applied action").
+  ``sampled`` does. Why: once the policy's mean leaves the [-1, 1] box (where the env
+  sees only the clipped sample) while its std shrinks, the shield's in-box actions sit
+  many stds out; a row's log-probability moves by (a - mean) / std**2 per unit of mean
+  and by z**2 - 1 per unit of log-std, so at z = 8-18 ten epochs of small steps move its
+  log-ratio by +-20-30 and PPO's ratio overflows. Within the bound a row is as sensitive
+  as one of PPO's own tail samples. The bound changes what is learned: by 600k steps most
+  changed rows are far-tail rows (docs/training.md, "Learning from the applied action").
 
 The comparison is with the action SB3 sent (recorded by a pass-through ``VecEnv``
 tap), not ``info["shield_intervened"]``, so a shield that reports an intervention

@@ -9,7 +9,9 @@ rolled out at ROLLOUT_STEP_S; the disturbance enters the position as d t^2 / 2 (
 rollout does not depend on position, so the worst case along a surface normal is the
 bound pushing toward it). Vertically the collective acts through the motor lag alone,
 so the stopping point of the lag-shifted state s~ = s + tau v, v~ = v + tau a (exact
-double integrator in the command, drifting by tau d) is used in closed form. Case I
+double integrator in the command, drifting by tau d) is used in closed form. The motors'
+state is not observed: the candidate period starts it at the rate loop's command for the
+last applied action, and the walls' backups allow a tilt-rate error toward the wall. Case I
 bounds the vehicle inside a box (x, y, z extents about the moving centre) and certifies
 the sphere when the box's half-diagonal fits. Module docs: docs/shield.md.
 
@@ -17,7 +19,8 @@ When the agent's action is not certified, the filter moves it toward the backup 
 the segment between them and returns the certified point closest to the agent's
 (regula falsi on the margin; the Case I sphere jointly first, then the vertical, then
 the walls). When not even the backup is certified (a state the model says cannot be saved, or one outside its
-assumptions) it applies the backup and reports the step uncertified.
+assumptions) it applies the backup and reports the step uncertified. In Cases II and III a
+governor first caps the command along the tunnel (the speed there is not certified).
 """
 
 from __future__ import annotations
@@ -59,11 +62,11 @@ OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "cl
 # turns away from its target (measured: at 0.8 rad off, a wall push was delivered toward
 # the wall for a second). Beyond this the state is outside the model (rad).
 YAW_TRACK_RAD = 0.3
-BRACKET = 1.0 / 64.0
+BRACKET = 1.0 / 64.0  # the closest certified point on the segment is found to this fraction of it
 # The speed governor (Cases II and III): command along the motion per m/s of speed left
 # (1/s), and how far ahead the present tilt's push is counted (s, about the attitude
 # loop's reversal time).
-SPEED_GAIN, SPEED_LEAD_S = 2.0, 0.15  # the closest certified point on the segment is found to this fraction of it
+SPEED_GAIN, SPEED_LEAD_S = 2.0, 0.15
 _N_ROLL = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
 _FM = {"contract", "arcp"}
 

@@ -44,12 +44,12 @@ class ShieldParams:
         model was measured with the yaw held; yaw commands that would exceed it are cut.
     :param hold_yaw_rad: beyond this |yaw| (rad, (0, pi]) the shield also cuts yaw
         commands that turn further away from yaw 0.
-    :param speed_along_max_mps: Cases II and III: the largest speed along the tunnel the
-        shield lets through (m/s, (0, 10], below the env's max_speed_mps; the open ends are
-        not surfaces, but a held push would end the episode by loss of control).
     :param yaw_band_rad: once the yaw and its reference are further apart than this (rad,
         (0, 0.3)), yaw commands that would widen the gap are cut (the reference's rate is
         brought to the yaw's), ahead of the hold.
+    :param speed_along_max_mps: Cases II and III: the speed along the tunnel the shield's
+        governor holds to (m/s, (0, 10], below the env's max_speed_mps; the open ends are
+        not surfaces, but a held push would end the episode by loss of control).
     """
 
     lag_z_s: float = 0.03
