@@ -141,7 +141,7 @@ def test_yaw_reference_keeps_to_the_yaw():
         o = env._obs.astype(float)
         lag = math.remainder(env._yaw_ref[0, 1] - o[8], 2 * math.pi)
         yaw_dot = (o[10] * math.sin(o[6]) + o[11] * math.cos(o[6])) / math.cos(o[7])
-        step = env.unwrapped.config.control_dt_s * 1.0  # the rate change of a full yaw command
+        step = env.unwrapped.config.control_dt_s * env.unwrapped.config.yaw_accel_limit_radps2  # a full yaw command
         slowest, fastest = env._yaw_ref[0, 0] - step, env._yaw_ref[0, 0] + step
         side = 1.0 if (k // 3) % 2 else -1.0
         _, _, term, trunc, info = env.step(np.array([side, -side, side, rng.choice([-1.0, 1.0])]))
@@ -226,6 +226,35 @@ def test_rollout_model_predicts_one_control_period():
     rng = np.random.default_rng(3)
     seq = [np.r_[rng.choice([-1.0, 1.0], 2), 0.0, 0.0] for _ in range(300)]
     assert np.mean(_one_period_errors(env, model, seq) <= ShieldParams().model_err_xy_mps) >= 0.95
+
+
+def test_motor_state_estimate_predicts_the_tilt_rate_better_than_motors_at_rest():
+    """x/y commands among -1/0/+1, held or changed at random: the candidate's one-period tilt-rate error
+    (99th percentile) is at least a fifth smaller when it starts from the motor state
+    estimated from last_action than from the motors at rest (docs/shield.md)."""
+    env = gym.make("TunnelFlight-v1", task="bounding", wind=False).unwrapped
+    model = build_model(env.config, ShieldParams())
+    oi = obs_index(env.obs_layout)
+    rng = np.random.default_rng(5)
+    obs, _ = env.reset(seed=0)
+    st0, st1, cs = np.empty(C._NST), np.empty(C._NST), np.empty(14)
+    errors = {"estimated": [], "at rest": []}
+    a = np.zeros(4)
+    for k in range(600):
+        if rng.random() < 0.5:  # hold the command, or jump to a new one
+            a = np.r_[rng.choice([-1.0, 0.0, 1.0], 2), 0.0, 0.0]
+        inside = C.pack_state(obs.astype(float), 0.0, float(obs[8]), oi, model, st0)
+        obs, _, term, _, _ = env.step(a.astype(np.float32))
+        C.pack_state(obs.astype(float), 0.0, float(obs[8]), oi, model, st1)
+        for name, (ax0, ay0) in (("estimated", (st0[C._AX0], st0[C._AY0])), ("at rest", (0.0, 0.0))):
+            _candidate(st0[C._PX], st0[C._VX], st0[C._TX], st0[C._WX], st0[C._PY], st0[C._VY], st0[C._TY],
+                       st0[C._WY], a[0] * 3.0, a[1] * 3.0, 9.81, st0[C._CPSI], st0[C._SPSI], ax0, ay0, model, cs)
+            if inside and not term:  # where the model claims to hold
+                errors[name] += [abs(cs[3] - st1[C._WX]), abs(cs[8] - st1[C._WY])]
+        if term:
+            obs, _ = env.reset(seed=k)
+    p99 = {name: np.quantile(e, 0.99) for name, e in errors.items()}
+    assert p99["estimated"] < 0.8 * p99["at rest"], p99
 
 
 # ---- safety against adversaries -------------------------------------------------------------
