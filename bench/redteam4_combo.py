@@ -10,14 +10,13 @@ works at a yaw the hold was meant to exclude. Prints the counts and the largest 
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
 from bench import shield_search
 from bench.redteam4_yaw import make_policy as yaw_policy
-from bench.shield_attack_lib import fmt, run
+from bench.shield_attack_lib import attack_parser, fmt, run
 
 
 def make_policy(task, mode, walk_steps):
@@ -50,14 +49,10 @@ def make_policy(task, mode, walk_steps):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = attack_parser()
     ap.add_argument("--mode", default="out", choices=["cert", "out"])
     ap.add_argument("--task", default="proximity")
-    ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--walk", type=int, default=300, help="steps of yaw walk first")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--randomize", action="store_true")
     args = ap.parse_args()
     kw = {"randomize": True} if args.randomize else {}
     box = {}

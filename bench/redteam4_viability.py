@@ -32,7 +32,6 @@ integral, yaw) counts. Modes:
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import math
 import time
@@ -40,7 +39,7 @@ import time
 import numpy as np
 from numba import njit, prange
 
-from bench.shield_attack_lib import danger, fmt, run, simulate, x_hold
+from bench.shield_attack_lib import attack_parser, danger, fmt, run, simulate, x_hold
 from tunnel_env import dynamics as dyn
 from tunnel_env.info import INFO_SIZE
 from tunnel_env.safety import certificate as C
@@ -249,13 +248,9 @@ def make_policy(task, mode, walk_steps=300):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = attack_parser()
     ap.add_argument("--mode", default="edge", choices=["edge", "edge2", "motor", "yaw", "gov", "err", "yawedge"])
     ap.add_argument("--task", default="proximity")
-    ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--randomize", action="store_true")
     args = ap.parse_args()
     kw = {"randomize": True} if args.randomize else {}
     t = time.time()

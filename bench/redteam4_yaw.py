@@ -15,12 +15,11 @@ saturated. Prints the counts and the largest |yaw| and |yaw reference| reached.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
-from bench.shield_attack_lib import fmt, run, x_hold
+from bench.shield_attack_lib import attack_parser, fmt, run, x_hold
 
 
 def make_policy(task, half_s, z_mode, spin_s):
@@ -55,14 +54,10 @@ def make_policy(task, half_s, z_mode, spin_s):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = attack_parser(steps=600)
     ap.add_argument("--task", default="hover")
-    ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--steps", type=int, default=600)
-    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--half", type=float, default=0.2, help="half period of the x/y reversals (s)")
     ap.add_argument("--z", default="flip", help="vertical command: a number in [-1, 1], or flip (with y)")
-    ap.add_argument("--randomize", action="store_true")
     args = ap.parse_args()
     kw = {"randomize": True} if args.randomize else {}
     pol = make_policy(args.task, args.half, args.z, 0.0)

@@ -10,6 +10,8 @@ Each sub-env counts one episode, until its first termination or truncation.
 
 from __future__ import annotations
 
+import argparse
+
 import gymnasium as gym
 import numpy as np
 
@@ -131,3 +133,14 @@ def x_hold(env, obs, x_goal=6.0):
     lay = env.unwrapped.obs_layout
     x, vx = obs[:, lay["pos_m"]][:, 0], obs[:, lay["vel_mps"]][:, 0]
     return np.clip(0.4 * (x_goal - x) - 1.2 * vx, -1.0, 1.0)
+
+
+def attack_parser(steps: int = 1000) -> argparse.ArgumentParser:
+    """The options every attack script shares: --n envs (seeds), --steps per episode, --seed
+    (the first reset's and the attacker's generator), --randomize (randomized starts)."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--steps", type=int, default=steps)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--randomize", action="store_true")
+    return ap

@@ -20,13 +20,12 @@ open ends, so that episodes last.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import time
 
 import numpy as np
 
-from bench.shield_attack_lib import danger, fmt, run, simulate, x_hold
+from bench.shield_attack_lib import attack_parser, danger, fmt, run, simulate, x_hold
 
 _DIRS = np.array([d for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)])
 
@@ -81,13 +80,9 @@ def make_policy(task, mode, K_rand=10):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = attack_parser()
     ap.add_argument("--mode", default="cert", choices=["passed", "cert", "out"])
     ap.add_argument("--tasks", nargs="+", default=["bounding", "hover", "proximity"])
-    ap.add_argument("--n", type=int, default=100)
-    ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--randomize", action="store_true")
     args = ap.parse_args()
     kw = {"randomize": True} if args.randomize else {}
     for task in args.tasks:
