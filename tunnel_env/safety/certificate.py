@@ -41,7 +41,8 @@ _M_KANG, _M_AANG, _M_RLIM, _M_KRATE, _M_TACC, _M_TMOT = (
     M["motor_lag_s"])
 _M_ARM, _M_TMAX, _M_MASS, _M_IXY = M["mix_arm_m"], M["rotor_max_n"], M["mass_kg"], M["inertia_xy"]
 _M_LAGZ = M["lag_z_s"]
-_M_VERRH, _M_VERRZ, _M_WERR = M["model_err_xy_mps"], M["model_err_z_mps"], M["model_err_rate_radps"]
+_M_VERRH, _M_VERRZ, _M_WERR, _M_SWERR = (M["model_err_xy_mps"], M["model_err_z_mps"], M["model_err_rate_radps"],
+                                         M["sphere_rate_err_radps"])
 _M_YLO, _M_YHI, _M_ZLO, _M_ZHI = M["y_lo"], M["y_hi"], M["z_lo"], M["z_hi"]
 _M_DA, _M_VALONG = M["d_along"], M["speed_along_max"]
 _M_DW, _M_BW, _M_DG, _M_BG, _M_DC, _M_BC = (M["d_wall"], M["brake_wall"], M["d_ground"],
@@ -263,10 +264,11 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
     e2 = -(cs[11] - e0) + 0.5 * d_x * t0 * t0
     e3 = (cs[12] + e0) + 0.5 * d_y * t0 * t0
     e4 = -(cs[13] - e0) + 0.5 * d_y * t0 * t0
-    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3], cs[4]
-    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3], cs[4]
-    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8], cs[9]
-    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8], cs[9]
+    ew = mv[_M_SWERR]  # the tilt rate's model error, toward each side
+    p1, v1, t1, w1, al1 = cs[0], cs[1] + err, cs[2], cs[3] + ew, cs[4]
+    p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3] - ew, cs[4]
+    p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8] + ew, cs[9]
+    p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8] - ew, cs[9]
     tau = t0
     vq1 = vq2 = vq3 = vq4 = 0.0
     on1 = on2 = on3 = on4 = True

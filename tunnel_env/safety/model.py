@@ -32,7 +32,10 @@ class ShieldParams:
     :param model_err_z_mps: the same, vertical (m/s, [0, 2]).
     :param model_err_rate_radps: the rollout's error of the tilt rate at the end of the
         candidate period, added toward each wall at the start of the walls' backups (rad/s,
-        [0, 2]; measured, docs/shield.md; the Case I sphere's backups carry none).
+        [0, 2]; measured, docs/shield.md).
+    :param sphere_rate_err_radps: the same allowance in the Case I sphere's backups (rad/s,
+        [0, 2]; 0: every attack tried left the sphere's count at 0 without it, and 0.3
+        leaves few Case I steps certified, docs/shield.md).
     :param margin_m: distance kept on top of each surface's safe distance and inside
         the Case I sphere (m, [0, 0.2]).
     :param reserve_m: the agent's action (and the closest replacement) must keep this much
@@ -56,6 +59,7 @@ class ShieldParams:
     model_err_xy_mps: float = 0.1
     model_err_z_mps: float = 0.05
     model_err_rate_radps: float = 0.3
+    sphere_rate_err_radps: float = 0.0
     margin_m: float = 0.02
     reserve_m: float = 0.03
     tilt_margin_rad: float = 0.05
@@ -67,7 +71,7 @@ class ShieldParams:
     _RANGES = {
         "lag_z_s": (0.0, 1.0, True),
         "model_err_xy_mps": (0.0, 2.0, True), "model_err_z_mps": (0.0, 2.0, True),
-        "model_err_rate_radps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
+        "model_err_rate_radps": (0.0, 2.0, True), "sphere_rate_err_radps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
         "tilt_margin_rad": (0.0, 0.3, True), "yaw_rate_max_radps": (0.0, 2.0, False),
         "hold_yaw_rad": (0.0, math.pi, False), "yaw_band_rad": (0.0, 0.3, False),
         "speed_along_max_mps": (0.0, 10.0, False),
@@ -99,7 +103,7 @@ MODEL_FIELDS = (
     # the attitude loop the horizontal rollout reproduces (config att_* fields, mixer headroom)
     "att_gain", "att_accel", "att_rate_limit", "att_rate_gain", "att_torque_accel", "motor_lag_s",
     "mix_arm_m", "rotor_max_n", "mass_kg", "inertia_xy",
-    "lag_z_s", "model_err_xy_mps", "model_err_z_mps", "model_err_rate_radps",
+    "lag_z_s", "model_err_xy_mps", "model_err_z_mps", "model_err_rate_radps", "sphere_rate_err_radps",
     # limits on the centre position (m): walls (y) and ground/ceiling (z)
     "y_lo", "y_hi", "z_lo", "z_hi",
     # disturbance toward each side (m/s^2) and the net braking away from it
@@ -206,6 +210,7 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "lag_z_s": max(params.lag_z_s, 1.5 * config.motor_time_constant_s),
         "model_err_xy_mps": params.model_err_xy_mps, "model_err_z_mps": params.model_err_z_mps,
         "model_err_rate_radps": params.model_err_rate_radps,
+        "sphere_rate_err_radps": params.sphere_rate_err_radps,
         "y_lo": ds[idx["wall_left"]] + el + mg,
         "y_hi": config.tunnel_width_m - ds[idx["wall_right"]] - el - mg,
         "z_lo": ds[idx["ground"]] + ev + mg,
