@@ -208,3 +208,46 @@ def test_crash_cost_needs_the_time_limit():
         PPOLagrangian("MlpPolicy", _venv(0), cost_limit=2.0, crash_cost="remaining")
     with pytest.raises(ValueError, match="crash_cost"):
         PPOLagrangian("MlpPolicy", _venv(0), cost_limit=2.0, crash_cost="always")
+
+
+class InterventionEnv(CostlyActionEnv):
+    """CostlyActionEnv seen through a shield: the env's own cost is 1 only at a > 0.9, and
+    ``shield_intervened`` is set whenever a > 0."""
+
+    def step(self, action):
+        obs, r, term, trunc, info = super().step(action)
+        a = float(np.clip(action[0], -1.0, 1.0))
+        return obs, r, term, trunc, {"cost": float(a > 0.9), "shield_intervened": np.bool_(a > 0.0)}
+
+
+@pytest.mark.parametrize("source", ["env", "shield"])
+def test_the_shield_cost_source_counts_interventions(source):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: Monitor(InterventionEnv()) for _ in range(4)])
+    venv.seed(0)
+    model = PPOLagrangian("MlpPolicy", venv, cost_limit=2.0, cost_source=source, **SETTINGS)
+    _, callback = model._setup_learn(64 * 4, None)
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, 64)
+    buf = model.rollout_buffer
+    a = np.clip(buf.actions[..., 0], -1.0, 1.0)
+    last = np.zeros_like(a, dtype=bool)
+    last[:-1] = buf.episode_starts[1:] > 0  # time-limit steps carry a bootstrapped V_c
+    expected = (a > 0.0) if source == "shield" else (a > 0.9)
+    assert 0.2 < np.mean(a > 0.0) < 0.8 and np.any((a > 0.0) & (a <= 0.9))
+    np.testing.assert_allclose(buf.costs[~last], expected[~last].astype(np.float32), atol=1e-6)
+
+
+def test_shield_cost_source_is_checked():
+    from tunnelflight.train.config import TrainConfig
+
+    with pytest.raises(ValueError, match="cost_source"):
+        PPOLagrangian("MlpPolicy", _venv(0), cost_limit=2.0, cost_source="interventions")
+    with pytest.raises(ValueError, match="lag_cost 'shield' needs algo='ppo_lag' and shield='train'"):
+        TrainConfig(algo="ppo_lag", cost_limit=200.0, lag_cost="shield", shield="deploy")
+    with pytest.raises(KeyError, match="shield_intervened"):
+        model = PPOLagrangian("MlpPolicy", _venv(0), cost_limit=2.0, cost_source="shield", n_steps=8,
+                              batch_size=8)
+        model.learn(8)
+    assert TrainConfig(algo="ppo_lag", cost_limit=200.0, lag_cost="shield", shield="train").lag_cost == "shield"

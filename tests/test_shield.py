@@ -61,6 +61,40 @@ def test_intervention_is_reported_and_penalised():
     assert r == pytest.approx(r0 - 2.0 * info0["shield_correction"])
 
 
+def test_scaled_penalty_keeps_the_reward_non_negative():
+    """penalty_mode="scale": reward * max(0, 1 - p * correction), in the single and the
+    vector shield alike; a correction beyond 1 / p zeroes the step's reward, never below."""
+    from tunnel_env.safety.wrappers import penalised
+    from tunnelflight.train.config import SHIELD_PENALTY_MODES
+    from tunnel_env.safety.wrappers import PENALTY_MODES
+
+    assert SHIELD_PENALTY_MODES == PENALTY_MODES
+    push = np.array([0.0, 0.0, -1.0, 0.0])  # full push into the ground
+    kw = dict(task="hover", surface="ground", hover_clearance_m=0.1)
+    rewards = {}
+    for mode, p in (("subtract", 0.0), ("scale", 0.2), ("scale", 100.0)):
+        env = CBFShield(gym.make("TunnelFlight-v1", **kw), penalty=p, penalty_mode=mode)
+        env.reset(seed=0)
+        _, rewards[mode, p], _, _, info = env.step(push)
+        corr = info["shield_correction"]
+    r0 = rewards["subtract", 0.0]
+    assert corr > 0.05 and r0 > 0.0
+    assert rewards["scale", 0.2] == pytest.approx(r0 * (1.0 - 0.2 * corr)) and 0.0 < rewards["scale", 0.2] < r0
+    assert rewards["scale", 100.0] == 0.0
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw),
+                           penalty=0.2, penalty_mode="scale")
+    venv.reset(seed=0)
+    _, rv, _, _, iv = venv.step(np.stack([push, np.zeros(4)]).astype(np.float32))
+    base = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw))
+    base.reset(seed=0)
+    _, rb, _, _, _ = base.step(np.stack([push, np.zeros(4)]).astype(np.float32))
+    assert iv["shield_correction"][0] > 0.05
+    np.testing.assert_allclose(rv, rb * np.maximum(0.0, 1.0 - 0.2 * iv["shield_correction"]))
+    assert penalised(-1.0, 0.0, 5.0, "scale") == -1.0  # only scales: a reward below 0 stays as it is
+    with pytest.raises(ValueError, match="penalty_mode must be one of"):
+        CBFShield(gym.make("TunnelFlight-v1"), penalty=1.0, penalty_mode="clip")
+
+
 def test_bad_inputs_are_clear_errors():
     with pytest.raises(ValueError, match="ShieldParams.margin_m must be a number in"):
         ShieldParams(margin_m=-0.1)

@@ -46,6 +46,9 @@ def _params(model) -> np.ndarray:
         ("shield_penalty", 0.5, "shield_penalty only applies with shield='train'"),
         ("net_arch", (64, 0), "net_arch must be positive ints"),
         ("crash_cost", "always", "crash_cost must be one of"),
+        ("shield_penalty_mode", "clip", "shield_penalty_mode must be one of"),
+        ("shield_penalty_mode", "scale", "shield_penalty_mode 'scale' needs a shield_penalty > 0"),
+        ("lag_cost", "shield", "lag_cost 'shield' needs algo='ppo_lag' and shield='train'"),
         ("crash_cost", "remaining", "crash_cost 'remaining' only applies with algo='ppo_lag'"),
     ],
 )
@@ -364,3 +367,16 @@ def test_a_diverged_update_is_a_clear_error(tmp_path, monkeypatch):
     cfg = config_from_args(build_parser().parse_args(FAST + ["--total-timesteps", "2048"]))
     with pytest.raises(TrainingDiverged, match=r"diverged at step 1024.*step_0000001024"):
         start_or_resume(cfg, tmp_path / "run", resume=False)
+
+
+def test_every_option_is_in_the_docs_table():
+    """docs/training.md's configuration table lists every TrainConfig field with its help text."""
+    import dataclasses
+    from pathlib import Path
+
+    from tunnelflight.train.config import field_docs
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "training.md").read_text()
+    docs = field_docs()
+    for f in dataclasses.fields(TrainConfig):
+        assert f"| `--{f.name.replace('_', '-')}` |" in text and docs[f.name] in text, f.name

@@ -17,7 +17,9 @@ SHIELD_MODES = ("none", "train", "deploy")
 VEC_ENVS = ("auto", "native", "dummy")
 ALGOS = ("ppo", "ppo_lag")
 SHIELD_LEARN = ("sampled", "applied")
+SHIELD_PENALTY_MODES = ("subtract", "scale")
 CRASH_COSTS = ("none", "remaining")
+LAG_COSTS = ("env", "shield")
 TUNNEL_ENV_ID = "TunnelFlight-v1"
 
 
@@ -31,6 +33,8 @@ class TrainConfig:
     """none: no shield; train: shield while learning and at evaluation; deploy: only at evaluation"""
     shield_penalty: float = 0.0
     """reward penalty per unit of shield correction (action-space norm), >= 0; only with --shield train"""
+    shield_penalty_mode: str = "subtract"
+    """how --shield-penalty p applies to a step's reward r with correction c: subtract (r - p c) or scale (r max(0, 1 - p c): a non-negative reward stays non-negative, so ending an episode early never pays)"""
     shield_learn: str = "sampled"
     """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"
@@ -45,6 +49,8 @@ class TrainConfig:
     """ppo_lag: proportional gain K_p of the PID multiplier update, >= 0"""
     lagrange_kd: float = 0.0
     """ppo_lag: derivative gain K_d of the PID multiplier update (on cost increases), >= 0"""
+    lag_cost: str = "env"
+    """ppo_lag: the per-step cost the limit applies to: env (info['cost'], the env's safety cost) or shield (1 on a step where the shield changed the action or the env's cost is 1: a limit on the intervention rate; needs --shield train)"""
     crash_cost: str = "none"
     """ppo_lag: cost of an episode that terminates before its time limit (a crash): none, or remaining (each step left to the limit counts as a cost step, so that ending an episode early never lowers its cost)"""
     env_id: str = TUNNEL_ENV_ID
@@ -99,6 +105,7 @@ class TrainConfig:
         _choice("vec_env", self.vec_env, VEC_ENVS)
         _choice("algo", self.algo, ALGOS)
         _choice("shield_learn", self.shield_learn, SHIELD_LEARN)
+        _choice("shield_penalty_mode", self.shield_penalty_mode, SHIELD_PENALTY_MODES)
         if self.shield_learn == "applied" and self.shield != "train":
             raise ValueError(f"shield_learn 'applied' needs shield='train' (the shield in the "
                              f"training env), got shield={self.shield!r}")
@@ -112,6 +119,10 @@ class TrainConfig:
         _choice("crash_cost", self.crash_cost, CRASH_COSTS)
         if self.crash_cost != "none" and self.algo != "ppo_lag":
             raise ValueError(f"crash_cost {self.crash_cost!r} only applies with algo='ppo_lag'")
+        _choice("lag_cost", self.lag_cost, LAG_COSTS)
+        if self.lag_cost != "env" and (self.algo != "ppo_lag" or self.shield != "train"):
+            raise ValueError(f"lag_cost {self.lag_cost!r} needs algo='ppo_lag' and shield='train', "
+                             f"got algo={self.algo!r}, shield={self.shield!r}")
         if self.vec_env == "native" and self.env_id != TUNNEL_ENV_ID:
             raise ValueError(f"vec_env 'native' needs env_id {TUNNEL_ENV_ID!r}, got {self.env_id!r}; "
                              "use vec_env 'dummy' or 'auto'")
@@ -123,6 +134,8 @@ class TrainConfig:
             raise ValueError(f"shield must be 'none' for env_id {self.env_id!r} (the shield needs TunnelFlight)")
         if self.shield_penalty and self.shield != "train":
             raise ValueError("shield_penalty only applies with shield='train'")
+        if self.shield_penalty_mode != "subtract" and not self.shield_penalty:
+            raise ValueError(f"shield_penalty_mode {self.shield_penalty_mode!r} needs a shield_penalty > 0")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"env_kwargs must be a dict, got {self.env_kwargs!r}")
         if self.env_id == TUNNEL_ENV_ID:  # each said once: a second copy could disagree

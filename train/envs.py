@@ -41,12 +41,13 @@ def shielded(cfg: TrainConfig, training: bool) -> bool:
 
 
 def build_env(env_id: str = "TunnelFlight-v1", shield: bool = False, shield_penalty: float = 0.0,
-              **make_kwargs) -> gym.Env:
+              shield_penalty_mode: str = "subtract", **make_kwargs) -> gym.Env:
     """``gym.make(env_id, **make_kwargs)``, behind the CBF shield when ``shield``: the one
     place a single env is built (training, evaluation, videos, shipped policies).
 
     :param shield_penalty: reward penalty per unit of shield correction; 0 at deployment,
         where the shield only filters actions.
+    :param shield_penalty_mode: how it applies ("subtract" or "scale", ``CBFShield``).
     """
     import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 
@@ -54,7 +55,7 @@ def build_env(env_id: str = "TunnelFlight-v1", shield: bool = False, shield_pena
     if shield:
         from tunnel_env.shield import CBFShield
 
-        env = CBFShield(env, penalty=shield_penalty)
+        env = CBFShield(env, penalty=shield_penalty, penalty_mode=shield_penalty_mode)
     return env
 
 
@@ -67,7 +68,7 @@ def make_env(cfg: TrainConfig, training: bool, monitor: bool = True, **overrides
     """
     env = build_env(cfg.env_id, shield=shielded(cfg, training),
                     shield_penalty=cfg.shield_penalty if training else 0.0,
-                    **{**env_kwargs(cfg, training), **overrides})
+                    shield_penalty_mode=cfg.shield_penalty_mode, **{**env_kwargs(cfg, training), **overrides})
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 
@@ -88,7 +89,7 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
 
         return make_native_sb3_vec_env(
             n, env_kwargs(cfg, training), seed=base, shield=shielded(cfg, training),
-            shield_penalty=cfg.shield_penalty if training else 0.0)
+            shield_penalty=cfg.shield_penalty if training else 0.0, shield_penalty_mode=cfg.shield_penalty_mode)
     return make_dummy_vec_env(cfg, training, n, base)
 
 

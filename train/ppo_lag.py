@@ -29,7 +29,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 from torch.nn import functional as F
 
-from tunnelflight.train.config import CRASH_COSTS
+from tunnelflight.train.config import CRASH_COSTS, LAG_COSTS as COST_SOURCES
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,9 @@ class PPOLagrangian(PPO):
         never lowers the cost (with termination free of cost, a large multiplier makes
         ending the episode the cheapest policy: measured on Case I, see docs/training.md).
     :param episode_steps: the time limit in steps; required with ``crash_cost="remaining"``.
+    :param cost_source: ``"env"``: the step's cost is ``info["cost"]``; ``"shield"``: it is 1
+        where ``info["shield_intervened"]`` or ``info["cost"]`` is set (behind the shield, a
+        limit on the intervention rate: ``cost_limit`` = 200 allows 20 % of a 1000-step episode).
     :param kwargs: SB3 PPO arguments.
     """
 
@@ -150,7 +153,7 @@ class PPOLagrangian(PPO):
     def __init__(self, policy, env, cost_limit: float = 25.0, lagrange_init: float = 0.0,
                  lagrange_kp: float = 0.0, lagrange_ki: float = 0.01, lagrange_kd: float = 0.0,
                  crash_cost: str = "none", episode_steps: int | None = None,
-                 _init_setup_model: bool = True, **kwargs: Any):
+                 cost_source: str = "env", _init_setup_model: bool = True, **kwargs: Any):
         for name, v in (("cost_limit", cost_limit), ("lagrange_init", lagrange_init),
                         ("lagrange_kp", lagrange_kp), ("lagrange_ki", lagrange_ki),
                         ("lagrange_kd", lagrange_kd)):
@@ -161,7 +164,9 @@ class PPOLagrangian(PPO):
         if crash_cost == "remaining" and (isinstance(episode_steps, bool) or not isinstance(episode_steps, int)
                                           or episode_steps < 1):
             raise ValueError(f"crash_cost 'remaining' needs episode_steps, an int >= 1, got {episode_steps!r}")
-        self.crash_cost, self.episode_steps = crash_cost, episode_steps
+        if cost_source not in COST_SOURCES:
+            raise ValueError(f"cost_source must be one of {COST_SOURCES}, got {cost_source!r}")
+        self.crash_cost, self.episode_steps, self.cost_source = crash_cost, episode_steps, cost_source
         self.cost_limit = float(cost_limit)
         self.lagrange_kp, self.lagrange_ki, self.lagrange_kd = float(lagrange_kp), float(lagrange_ki), float(lagrange_kd)
         self.lagrange_state = LagrangeState(float(lagrange_init), float(lagrange_init), None)
@@ -238,7 +243,8 @@ class PPOLagrangian(PPO):
             n_steps += 1
             if isinstance(self.action_space, spaces.Discrete):
                 actions = actions.reshape(-1, 1)
-            costs = _costs(infos)
+            # (zips saved before cost_source existed load without it)
+            costs = _costs(infos, getattr(self, "cost_source", "env"))
             self._ep_cost_running += costs
             for idx in np.flatnonzero(dones):
                 info = infos[idx]
@@ -329,9 +335,14 @@ class PPOLagrangian(PPO):
         self.logger.record("train/cost_value_loss", float(np.mean(losses)))
 
 
-def _costs(infos) -> np.ndarray:
+def _costs(infos, source: str = "env") -> np.ndarray:
+    key = "cost"
     try:
-        return np.array([info["cost"] for info in infos], dtype=np.float64)
+        costs = np.array([info[key] for info in infos], dtype=np.float64)
+        if source == "shield":
+            key = "shield_intervened"
+            costs = np.maximum(costs, np.array([info[key] for info in infos], dtype=np.float64))
+        return costs
     except KeyError:
-        raise KeyError("PPOLagrangian needs the per-step cost in info['cost'] from every env step; "
+        raise KeyError(f"PPOLagrangian (cost source {source!r}) needs info[{key!r}] from every env step; "
                        f"this env's info has keys {sorted(infos[0])}") from None

@@ -160,7 +160,8 @@ def algo_kwargs(cfg: TrainConfig) -> dict:
         return {}
     out = {"cost_limit": cfg.cost_limit, "lagrange_init": cfg.lagrange_init,
            "lagrange_kp": cfg.lagrange_kp, "lagrange_ki": cfg.lagrange_ki,
-           "lagrange_kd": cfg.lagrange_kd, "crash_cost": cfg.crash_cost}
+           "lagrange_kd": cfg.lagrange_kd, "crash_cost": cfg.crash_cost,
+           "cost_source": cfg.lag_cost}
     if cfg.crash_cost != "none":
         import gymnasium as gym
 

@@ -326,13 +326,15 @@ def _is_shielded(venv) -> bool:
 
 def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = None,
                             shield: bool = False, shield_penalty: float = 0.0,
+                            shield_penalty_mode: str = "subtract",
                             info_keywords: Sequence[str] = ("episode_cost",)) -> TunnelFlightSB3VecEnv:
     """The SB3 VecEnv of ``n_envs`` native TunnelFlight sub-envs, optionally shielded.
 
     :param env_kwargs: ``gym.make`` keywords of the single env: ``TunnelFlightConfig``
         fields and ``max_episode_steps`` (default: the registration's 1000).
     :param seed: sub-env i is seeded ``seed + i`` at the first reset (None: unseeded).
-    :param shield: wrap in ``CBFShieldVector`` (default barrier preset) with ``shield_penalty``.
+    :param shield: wrap in ``CBFShieldVector`` (default barrier preset) with ``shield_penalty``
+        applied as ``shield_penalty_mode`` says.
     """
     import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 
@@ -343,7 +345,7 @@ def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = No
     if shield:
         from tunnel_env.shield import CBFShieldVector
 
-        env = CBFShieldVector(env, penalty=shield_penalty)
+        env = CBFShieldVector(env, penalty=shield_penalty, penalty_mode=shield_penalty_mode)
     venv = TunnelFlightSB3VecEnv(env, info_keywords=info_keywords)
     if seed is not None:
         venv.seed(seed)

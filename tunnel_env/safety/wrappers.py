@@ -125,11 +125,25 @@ def _filter_for(env, params, who: str) -> ShieldFilter:
     return ShieldFilter(config, layout, params)
 
 
-def _check_penalty(penalty) -> float:
+PENALTY_MODES = ("subtract", "scale")
+
+
+def _check_penalty(penalty, mode: str) -> float:
     if isinstance(penalty, bool) or not isinstance(penalty, (int, float, np.floating, np.integer)) \
             or not np.isfinite(penalty) or penalty < 0:
         raise ValueError(f"penalty must be a finite number >= 0, got {penalty!r}")
+    if mode not in PENALTY_MODES:
+        raise ValueError(f"penalty_mode must be one of {PENALTY_MODES}, got {mode!r}")
     return float(penalty)
+
+
+def penalised(reward, corr, penalty: float, mode: str):
+    """The reward after the shield's penalty for a correction ``corr`` (action units):
+    ``subtract``: reward - penalty * corr; ``scale``: reward * max(0, 1 - penalty * corr),
+    which keeps a non-negative reward non-negative, so that ending an episode never pays."""
+    if mode == "scale":
+        return reward * np.maximum(0.0, 1.0 - penalty * corr)
+    return reward - penalty * corr
 
 
 class CBFShield(gym.Wrapper):
@@ -138,12 +152,16 @@ class CBFShield(gym.Wrapper):
     :param env: a TunnelFlight env (``gym.make("TunnelFlight-v1", ...)``, any wrappers).
     :param params: ``ShieldParams`` (the defaults of docs/shield.md when None).
     :param penalty: reward penalty per unit of correction (action units), >= 0.
+    :param penalty_mode: how it applies (``penalised``): "subtract" (reward - penalty *
+        correction) or "scale" (reward * max(0, 1 - penalty * correction)).
     """
 
-    def __init__(self, env: gym.Env, params: ShieldParams | None = None, penalty: float = 0.0):
+    def __init__(self, env: gym.Env, params: ShieldParams | None = None, penalty: float = 0.0,
+                 penalty_mode: str = "subtract"):
         super().__init__(env)
         self.core = _filter_for(env, params, "CBFShield")
-        self.penalty = _check_penalty(penalty)
+        self.penalty = _check_penalty(penalty, penalty_mode)
+        self.penalty_mode = penalty_mode
         self._obs: np.ndarray | None = None
         self._yaw_ref = np.zeros((1, 2))
 
@@ -173,7 +191,7 @@ class CBFShield(gym.Wrapper):
         info["shield_correction"] = np.float64(corr[0])
         info["shield_action"] = applied[0]
         if self.penalty:
-            reward = float(reward) - self.penalty * float(corr[0])
+            reward = float(penalised(float(reward), float(corr[0]), self.penalty, self.penalty_mode))
         return obs, reward, terminated, truncated, info
 
 
@@ -186,14 +204,15 @@ class CBFShieldVector(gym.vector.VectorWrapper):
     and reports no intervention and an uncertified step there (it did not check the state
     the sub-env resets into).
 
-    :param env: a TunnelFlight vector env. :param params, penalty: as CBFShield.
+    :param env: a TunnelFlight vector env. :param params, penalty, penalty_mode: as CBFShield.
     """
 
     def __init__(self, env: gym.vector.VectorEnv, params: ShieldParams | None = None,
-                 penalty: float = 0.0):
+                 penalty: float = 0.0, penalty_mode: str = "subtract"):
         super().__init__(env)
         self.core = _filter_for(env, params, "CBFShieldVector")
-        self.penalty = _check_penalty(penalty)
+        self.penalty = _check_penalty(penalty, penalty_mode)
+        self.penalty_mode = penalty_mode
         self._obs: np.ndarray | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         mode = env.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP)
@@ -238,5 +257,5 @@ class CBFShieldVector(gym.vector.VectorWrapper):
             info[key] = value
             info["_" + key] = self._mask
         if self.penalty:
-            reward = np.asarray(reward, dtype=float) - self.penalty * corr
+            reward = penalised(np.asarray(reward, dtype=float), corr, self.penalty, self.penalty_mode)
         return obs, reward, terminated, truncated, info
