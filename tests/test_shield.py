@@ -64,9 +64,8 @@ def test_intervention_is_reported_and_penalised():
 def test_scaled_penalty_keeps_the_reward_non_negative():
     """penalty_mode="scale": reward * max(0, 1 - p * correction), in the single and the
     vector shield alike; a correction beyond 1 / p zeroes the step's reward, never below."""
-    from tunnel_env.safety.wrappers import penalised
+    from tunnel_env.safety.wrappers import PENALTY_MODES, penalised
     from tunnelflight.train.config import SHIELD_PENALTY_MODES
-    from tunnel_env.safety.wrappers import PENALTY_MODES
 
     assert SHIELD_PENALTY_MODES == PENALTY_MODES
     push = np.array([0.0, 0.0, -1.0, 0.0])  # full push into the ground

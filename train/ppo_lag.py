@@ -29,7 +29,8 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 from torch.nn import functional as F
 
-from tunnelflight.train.config import CRASH_COSTS, LAG_COSTS as COST_SOURCES
+from tunnelflight.train.config import CRASH_COSTS
+from tunnelflight.train.config import LAG_COSTS as COST_SOURCES
 
 
 @dataclass(frozen=True)
