@@ -230,9 +230,11 @@ def test_missing_checkpoint_and_missing_run_are_clear_errors(small_run, tmp_path
 
 
 # ---- TunnelFlight with the shield in the loop, and rl-zoo3 as a client ---------------------
-def test_tunnelflight_shielded_run_saves_loads_and_evaluates(tmp_path):
+@pytest.mark.parametrize("extra", [[], ["--shield-penalty-mode", "scale", "--algo", "ppo_lag", "--lag-cost", "shield",
+                                         "--cost-limit", "200"]], ids=["subtract", "scale_lag_shield"])
+def test_tunnelflight_shielded_run_saves_loads_and_evaluates(tmp_path, extra):
     run = tmp_path / "tf"
-    args = ["--task", "proximity", "--shield", "train", "--shield-penalty", "0.1", "--n-envs", "2",
+    args = [*extra, "--task", "proximity", "--shield", "train", "--shield-penalty", "0.1", "--n-envs", "2",
             "--n-steps", "256", "--batch-size", "256", "--n-epochs", "1", "--total-timesteps", "1024",
             "--eval-freq", "1024", "--checkpoint-freq", "512", "--n-eval-episodes", "1",
             "--progress-bar", "false", "--env-kwargs", '{"wind_std_mps2": 50.0}', "--run-dir", str(run)]
