@@ -10,8 +10,8 @@ Rows per task (sweep folders under --runs, from the commands of docs/training.md
 ``{task}_shield_applied`` (trained behind the shield, learning from the sampled or the
 applied action), ``{task}_ppo_lag_crash`` (PPO-Lagrangian, crash cost) and
 ``bounding_shield_penalty5`` and ``proximity_shield_penalty0_1`` (behind the shield with shield
-penalty 5 and 0.1) and ``bounding_shield_scale5`` and ``proximity_shield_scale20`` (penalty 5
-and 20, ``--shield-penalty-mode scale``). Each row's CSVs
+penalty 5 and 0.1) and ``bounding_shield_scale5``, ``proximity_shield_scale20`` and ``proximity_shield_scale50``
+(penalty 5, 20 and 50, ``--shield-penalty-mode scale``). Each row's CSVs
 go to ``--out/<label>/``; the table to ``--out/table.md``, printed too; the figure
 ``--out/learned_rows.png`` (learning curves per row, median and range over the training
 seeds; the aggregate's T_e and intervention rate with their CIs).
@@ -38,6 +38,7 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
     ("ppo_shield (sampled, penalty 0.1)", "shield_penalty0_1", False),  # Case III only
     ("ppo_shield (sampled, scaled penalty 5)", "shield_scale5", False),  # Case I only
     ("ppo_shield (sampled, scaled penalty 20)", "shield_scale20", False),  # Case III only
+    ("ppo_shield (sampled, scaled penalty 50)", "shield_scale50", False),  # Case III only
 )
 TASKS = {"bounding": "case1", "proximity": "case3"}
 CASE_NAMES = {"case1": "Case I", "case3": "Case III"}
