@@ -29,8 +29,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 from torch.nn import functional as F
 
-from tunnelflight.train.config import CRASH_COSTS
-from tunnelflight.train.config import LAG_COSTS as COST_SOURCES
+from tunnelflight.train.config import CRASH_COSTS, LAG_COSTS
 
 
 @dataclass(frozen=True)
@@ -165,8 +164,8 @@ class PPOLagrangian(PPO):
         if crash_cost == "remaining" and (isinstance(episode_steps, bool) or not isinstance(episode_steps, int)
                                           or episode_steps < 1):
             raise ValueError(f"crash_cost 'remaining' needs episode_steps, an int >= 1, got {episode_steps!r}")
-        if cost_source not in COST_SOURCES:
-            raise ValueError(f"cost_source must be one of {COST_SOURCES}, got {cost_source!r}")
+        if cost_source not in LAG_COSTS:
+            raise ValueError(f"cost_source must be one of {LAG_COSTS}, got {cost_source!r}")
         self.crash_cost, self.episode_steps, self.cost_source = crash_cost, episode_steps, cost_source
         self.cost_limit = float(cost_limit)
         self.lagrange_kp, self.lagrange_ki, self.lagrange_kd = float(lagrange_kp), float(lagrange_ki), float(lagrange_kd)
@@ -337,13 +336,10 @@ class PPOLagrangian(PPO):
 
 
 def _costs(infos, source: str = "env") -> np.ndarray:
-    key = "cost"
-    try:
-        costs = np.array([info[key] for info in infos], dtype=np.float64)
-        if source == "shield":
-            key = "shield_intervened"
-            costs = np.maximum(costs, np.array([info[key] for info in infos], dtype=np.float64))
-        return costs
-    except KeyError:
-        raise KeyError(f"PPOLagrangian (cost source {source!r}) needs info[{key!r}] from every env step; "
-                       f"this env's info has keys {sorted(infos[0])}") from None
+    """Per-env step costs: info["cost"], and with source "shield" also 1 where the shield intervened."""
+    keys = ("cost", "shield_intervened") if source == "shield" else ("cost",)
+    for key in keys:
+        if key not in infos[0]:
+            raise KeyError(f"PPOLagrangian (cost source {source!r}) needs info[{key!r}] from every env step; "
+                           f"this env's info has keys {sorted(infos[0])}")
+    return np.max([[float(info[k]) for info in infos] for k in keys], axis=0)
