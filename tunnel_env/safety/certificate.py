@@ -255,7 +255,7 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
     t0 = mv[_M_DT]
     h = BRAKE_STEP_S
     km = _motor_factor(h, mv)
-    fz_lo, fz_hi = mv[_M_G] - mv[_M_AZ], mv[_M_G] + mv[_M_AZ]
+    fz_lo, fz_hi = mv[_M_G] - mv[_M_SPUSHV], mv[_M_G] + mv[_M_SPUSHV]
     q = push / fz_lo  # the smallest collective: the largest tilt
     goal1, goal2 = _tilt_of(-q, mv), _tilt_of(q, mv)
     lim = 0.5 * min(_mix_accel(fz_lo, mv), _mix_accel(fz_hi, mv))  # half the headroom per axis

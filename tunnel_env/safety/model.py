@@ -53,6 +53,10 @@ class ShieldParams:
     :param speed_along_max_mps: Cases II and III: the speed along the tunnel the shield's
         governor holds to (m/s, (0, 10], below the env's max_speed_mps; the open ends are
         not surfaces, but a held push would end the episode by loss of control).
+    :param sphere_push_v_mps2: Case I: the vertical push the sphere's backup uses (m/s^2,
+        (0, 10], capped at the env's accel_limit_z_mps2). Less leaves more thrust to tilt:
+        the horizontal push is sin(tilt limit) (g - this), shared by x and y; 2.0 balances
+        the net braking of the three axes at the default config (docs/shield.md).
     """
 
     lag_z_s: float = 0.03
@@ -67,6 +71,7 @@ class ShieldParams:
     hold_yaw_rad: float = 0.2
     yaw_band_rad: float = 0.1
     speed_along_max_mps: float = 3.0
+    sphere_push_v_mps2: float = 2.0
 
     _RANGES = {
         "lag_z_s": (0.0, 1.0, True),
@@ -74,7 +79,7 @@ class ShieldParams:
         "model_err_rate_radps": (0.0, 2.0, True), "sphere_rate_err_radps": (0.0, 2.0, True), "margin_m": (0.0, 0.2, True), "reserve_m": (0.0, 0.2, True),
         "tilt_margin_rad": (0.0, 0.3, True), "yaw_rate_max_radps": (0.0, 2.0, False),
         "hold_yaw_rad": (0.0, math.pi, False), "yaw_band_rad": (0.0, 0.3, False),
-        "speed_along_max_mps": (0.0, 10.0, False),
+        "speed_along_max_mps": (0.0, 10.0, False), "sphere_push_v_mps2": (0.0, 10.0, False),
     }
 
     def __post_init__(self) -> None:
@@ -169,6 +174,41 @@ def envelope_extents_m(config: TunnelFlightConfig, tilt_rad: float) -> tuple[flo
     return ev, el
 
 
+def _sphere_terms(config: TunnelFlightConfig, params: ShieldParams, ev: float) -> dict:
+    """Case I's backup pushes and disturbance bounds, where the sphere lets the vehicle be.
+
+    While the certified trajectory stays in the sphere (centre on the tunnel's axis), every
+    rotor disk keeps at least W/2 - r - arm - rotor radius from a wall (and H/2 - r - arm
+    - rotor radius from ground and ceiling): the sidewall pull is bounded there, and the
+    corner gain applies only if both can come within its range. The vertical backup uses
+    at most ``params.sphere_push_v_mps2``, so the collective stays within g -+ that, and
+    the horizontal push is what the tilt limit delivers at its low end.
+    """
+    r = config.sphere_radius_m
+    reach = config.arm_length_m + config.rotor_radius_m
+    d_wall = config.tunnel_width_m / 2 - r - reach
+    d_floor = config.tunnel_height_m / 2 - r - reach
+    corner = config.corner_effect and d_wall <= config.corner_range_m and d_floor <= config.corner_range_m
+    k = config.corner_gain if corner else 1.0
+    strength = max(0.0, 1.0 - max(d_wall, 0.0) / config.sidewall_range_m) if config.sidewall_effect else 0.0
+    wind = config.wind_max_mps2 * config.wind
+    d_h = wind + 4.0 * config.sidewall_max_lateral_n * strength * k / config.mass_kg
+    d_v = wind + 4.0 * config.sidewall_max_vertical_n * strength * k / config.mass_kg
+    zc = config.tunnel_height_m / 2
+    low = max(zc - r - ev, 1e-3)
+    top = max(config.tunnel_height_m - zc - r - ev, 1e-3)
+    extra = 0.0
+    if config.ground_effect:
+        extra += float(ground_effect_ratio(low, config.rotor_radius_m, config.thrust_ratio_cap)) - 1.0
+    if config.ceiling_effect:
+        extra += float(ceiling_effect_ratio(top, config.rotor_radius_m, config.ceiling_a1,
+                                            config.ceiling_a2_cm, config.thrust_ratio_cap)) - 1.0
+    d_v += extra * k * (config.gravity_mps2 + config.accel_limit_z_mps2)
+    push_v = min(params.sphere_push_v_mps2, config.accel_limit_z_mps2)
+    push_h = min(config.accel_limit_xy_mps2, math.sin(config.tilt_limit_rad) * (config.gravity_mps2 - push_v))
+    return {"sphere_push_h": push_h, "sphere_push_v": push_v, "sphere_d_h": d_h, "sphere_d_v": d_v}
+
+
 def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
     """The model vector (MODEL_FIELDS order) for ``config`` under ``params``.
 
@@ -230,25 +270,13 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
         "yaw_band": params.yaw_band_rad, "speed_along_max": params.speed_along_max_mps,
         "reserve_m": params.reserve_m,
     }
-    # Case I: the horizontal push delivered at any vertical command (the walls' push), the
-    # vertical limit; the disturbance along each, the vertical one with what ground and
-    # ceiling effects add anywhere the sphere lets the vehicle be.
-    d_v = bp.disturbance_along(config, "vertical")
     if config.task == "bounding":
-        zc, r = config.tunnel_height_m / 2, config.sphere_radius_m
-        low = max(zc - r - ev, 1e-3)
-        top = max(config.tunnel_height_m - zc - r - ev, 1e-3)
-        thrust = config.gravity_mps2 + config.accel_limit_z_mps2
-        extra = 0.0
-        if config.ground_effect:
-            extra += float(ground_effect_ratio(low, config.rotor_radius_m, config.thrust_ratio_cap)) - 1.0
-        if config.ceiling_effect:
-            extra += float(ceiling_effect_ratio(top, config.rotor_radius_m, config.ceiling_a1,
-                                                config.ceiling_a2_cm, config.thrust_ratio_cap)) - 1.0
-        d_v += extra * (config.corner_gain if config.corner_effect else 1.0) * thrust
-    d_h = bp.disturbance_along(config, "lateral")
-    vals.update(sphere_push_h=push_h, sphere_push_v=config.accel_limit_z_mps2, sphere_d_h=d_h,
-                sphere_d_v=d_v, sphere_margin=mg)
+        vals.update(_sphere_terms(config, params, ev))
+    else:  # no sphere: the entries are unused
+        vals.update(sphere_push_h=push_h, sphere_push_v=config.accel_limit_z_mps2,
+                    sphere_d_h=bp.disturbance_along(config, "lateral"),
+                    sphere_d_v=bp.disturbance_along(config, "vertical"))
+    vals["sphere_margin"] = mg
     if config.task == "bounding":
         zc, yc, r = config.tunnel_height_m / 2, config.tunnel_width_m / 2, config.sphere_radius_m
         vals["sphere_inside_limits"] = float(vals["y_lo"] <= yc - r and yc + r <= vals["y_hi"]
