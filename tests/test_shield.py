@@ -372,6 +372,64 @@ def test_the_model_follows_the_config():
         build_model(TunnelFlightConfig(thrust_to_weight=1.05), ShieldParams())
 
 
+def test_the_sphere_bounds_cover_the_sidewall_pull_anywhere_in_the_sphere():
+    """Case I's disturbance bounds are taken where the sphere lets the vehicle be: every
+    rotor of a vehicle centred anywhere in the sphere, at any attitude, with the sidewall
+    noise at its extremes, pulls less than the bound (the env's own geometry and aero)."""
+    from tunnel_env.aero import corner_gain, sidewall_force
+    from tunnel_env.config import TunnelFlightConfig
+    from tunnel_env.geometry import ARM_SIGN_X, ARM_SIGN_Y, disk_clearances, rotation_from_quat
+    from tunnel_env.safety.model import M
+    c = TunnelFlightConfig(task="bounding")
+    m = build_model(c, ShieldParams())
+    wind = c.wind_max_mps2
+    rng = np.random.default_rng(0)
+    d_arm = c.arm_length_m / math.sqrt(2.0)
+    worst_y = worst_z = 0.0
+    for _ in range(4000):
+        u = rng.normal(size=3)
+        centre = np.array([0.0, c.tunnel_width_m / 2, c.tunnel_height_m / 2])
+        depth = 1.0 if rng.uniform() < 0.5 else rng.uniform() ** (1 / 3)  # half on the sphere's surface
+        p = centre + u / np.linalg.norm(u) * c.sphere_radius_m * depth
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        r = rotation_from_quat(*q)
+        fy = fz = 0.0
+        for i in range(4):
+            hy = p[1] + r[3] * d_arm * ARM_SIGN_X[i] + r[4] * d_arm * ARM_SIGN_Y[i]
+            hz = p[2] + r[6] * d_arm * ARM_SIGN_X[i] + r[7] * d_arm * ARM_SIGN_Y[i]
+            dg, dc, dl, dr = disk_clearances(0.0, hy, hz, r[5], r[8], c.rotor_radius_m, c.tunnel_width_m,
+                                             c.tunnel_height_m)
+            k = float(corner_gain(min(dl, dr), min(dg, dc), c.corner_range_m, c.corner_gain))
+            ly, lz = sidewall_force(dl, dr, 10.0, 10.0, c.sidewall_range_m, c.sidewall_max_lateral_n,
+                                    c.sidewall_max_vertical_n)
+            fy += abs(float(ly)) * k
+            fz += abs(float(lz)) * k
+        worst_y, worst_z = max(worst_y, fy / c.mass_kg), max(worst_z, fz / c.mass_kg)
+    assert worst_y > 0.0  # the sampled poses do reach the walls' range
+    assert worst_y <= m[M["sphere_d_h"]] - wind + 1e-12
+    assert worst_z <= m[M["sphere_d_v"]] - wind + 1e-12
+    # and the bounds are the sphere's, below the tunnel-wide ones the walls' stage uses
+    assert m[M["sphere_d_h"]] < m[M["d_wall"]]
+
+
+def test_case_one_certifies_motion_inside_the_sphere():
+    """The Case I certificate leaves room to move: level, 0.1 m from the centre and moving
+    outward at 0.2 m/s (wind at its bound), the zero command is certified."""
+    env = _shielded("bounding", wind_std_mps2=50.0)
+    obs, _ = env.reset(seed=0)
+    lay, cfg = env.unwrapped.obs_layout, env.unwrapped.config
+    o = np.array(obs, dtype=np.float64)
+    o[lay["vel_mps"]] = [cfg.sphere_speed_mps, 0.2, 0.0]
+    o[lay["euler_rad"]] = o[lay["omega_radps"]] = o[lay["last_action"]] = 0.0
+    o[lay["sphere_center_rel_m"]] = [0.0, -0.1, 0.0]
+    o[lay["sphere_vel_mps"]] = [cfg.sphere_speed_mps, 0.0, 0.0]
+    _, _, cert, _ = env.core.filter(o[None], np.zeros((1, 4)), None)
+    assert cert[0]
+    with pytest.raises(ValueError, match="sphere_push_v_mps2"):
+        ShieldParams(sphere_push_v_mps2=0.0)
+
+
 def test_vertical_extent_equals_a_numpy_simulation_of_its_model():
     """The certificate's closed-form vertical extent (compiled) against a fine NumPy
     simulation of the same model: lag-shifted double integrator, the command for one period,
