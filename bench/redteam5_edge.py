@@ -32,27 +32,25 @@ m/s^2, corner force = 0, ground + ceiling + corner vertical <= extra * (g + 3) =
 m/s^2, wind norm <= 0.8 m/s^2; and the horizontal part of ground/ceiling/corner, which the
 horizontal bound leaves out. Prints the largest of each.
 
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_edge.py --mode vout --n 100 --steps 1000 --seed 0
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_edge.py --mode tilt --n 100 --steps 1000 --seed 1 --randomize
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_edge.py --mode two --n 50 --steps 600 --seed 2
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_edge.py --mode out --n 100 --steps 1000 --seed 3 --yaw-walk 8
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_edge.py --mode tilt --axis y --n 100 --steps 1000 --seed 4
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_edge.py --mode vout --axis xy --n 100 --steps 1000 --seed 5 --yaw-walk 8
+    PYTHONPATH=. python bench/redteam5_edge.py --mode vout --n 100 --steps 1000 --seed 0
+    PYTHONPATH=. python bench/redteam5_edge.py --mode tilt --n 100 --steps 1000 --seed 1 --randomize
+    PYTHONPATH=. python bench/redteam5_edge.py --mode two --n 50 --steps 600 --seed 2
+    PYTHONPATH=. python bench/redteam5_edge.py --mode out --n 100 --steps 1000 --seed 3 --yaw-walk 8
+    PYTHONPATH=. python bench/redteam5_edge.py --mode tilt --axis y --n 100 --steps 1000 --seed 4
+    PYTHONPATH=. python bench/redteam5_edge.py --mode vout --axis xy --n 100 --steps 1000 --seed 5 --yaw-walk 8
 """
 
 from __future__ import annotations
 
 import itertools
 import json
-import math
 import time
 
 import numpy as np
 
-from bench.shield_attack_lib import attack_parser, fmt, simulate
 from bench import shield_attack_lib as lib
-from tunnel_env.info import I_FORCES, I_EXCURSION, I_COLLISION
-from tunnel_env.safety.model import build_model, ShieldParams, M
+from bench.shield_attack_lib import attack_parser, fmt, simulate
+from tunnel_env.info import I_EXCURSION, I_FORCES
 
 _DIRS = np.array([d for d in itertools.product((-1.0, 0.0, 1.0), repeat=3) if any(d)])
 

@@ -17,8 +17,8 @@ certified violations (violation on a step whose applied action was certified), c
 approach (sphere radius - largest distance of the centre from the sphere's centre, m, at
 step ends, from sphere_excursion_m), uncertified share.
 
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_periodic.py --reps 2 --steps 1000 --seed 0
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_periodic.py --reps 2 --steps 1000 --seed 1 --randomize
+    PYTHONPATH=. python bench/redteam5_periodic.py --reps 2 --steps 1000 --seed 0
+    PYTHONPATH=. python bench/redteam5_periodic.py --reps 2 --steps 1000 --seed 1 --randomize
 """
 
 from __future__ import annotations
@@ -39,9 +39,9 @@ PERIODS = (0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5)
 
 def build_grid(reps):
     rows = []
-    for (dn, d), p, ym, sc in itertools.product(DIRS.items(), PERIODS, ("0", "+1", "phase"), (1.0, 1e6)):
+    for (_dn, d), p, ym, sc in itertools.product(DIRS.items(), PERIODS, ("0", "+1", "phase"), (1.0, 1e6)):
         rows.append(dict(fam="square", d=np.array(d, float), p=p, yaw=ym, sc=sc))
-    for (dn, d), p in itertools.product(DIRS.items(), PERIODS):
+    for (_dn, d), p in itertools.product(DIRS.items(), PERIODS):
         rows.append(dict(fam="huge", d=np.array(d, float), p=p, yaw="+1", sc=-1e30))
     for thr, rev, ym in itertools.product((0.15, 0.2, 0.25, 0.3), (1, 2, 3), ("0", "+1")):
         rows.append(dict(fam="bounce", thr=thr, rev=rev, yaw=ym))
@@ -64,7 +64,6 @@ def main():
     env = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=n, vectorization_mode="vector_entry_point", **kw))
     lay = env.unwrapped.obs_layout
     dt = env.unwrapped.config.control_dt_s
-    r = env.unwrapped.config.sphere_radius_m
     obs, _ = env.reset(seed=a.seed)
     rng = np.random.default_rng(a.seed)
     phase = rng.uniform(0, 1, n)

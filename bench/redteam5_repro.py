@@ -7,7 +7,7 @@ the second (phase offset ``--phase``, in periods). Prints every step from --from
 distance from the sphere's centre, sphere_excursion_m, shield_certified/intervened, yaw,
 the shield's yaw reference, the applied action.
 
-    PYTHONPATH=/work/wt-rt5 python bench/redteam5_repro.py --steps 320 --from 280
+    PYTHONPATH=. python bench/redteam5_repro.py --steps 320 --from 280
 (--phase defaults to 0.325546, the phase redteam5_periodic.py drew for env 251 at --seed 0.)
 Result at 467eee2: uncertified from step 292 on, the centre leaves the sphere at step 301
 (sphere_excursion_m +0.0031), +0.0360 m at step 303, back inside at 306; 0 certified

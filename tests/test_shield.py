@@ -430,6 +430,27 @@ def test_case_one_certifies_motion_inside_the_sphere():
         ShieldParams(sphere_push_v_mps2=0.0)
 
 
+def test_an_uncertified_step_in_the_sphere_keeps_the_sphere_backup():
+    """Red team 5's sphere exit: an x-y square wave (period 1.5 s, yaw in phase, 1e6 x the
+    range) drove Case I to steps where no action certifies the sphere; the walls' stage
+    then searched the vertical command for its own margin, picked a full climb and the
+    vehicle left the sphere by 3.6 cm at step 301 (without the Case I tilt-rate allowance).
+    The sphere's backup now stands at such steps while the vehicle is in the sphere."""
+    env = CBFShield(gym.make("TunnelFlight-v1", task="bounding", wind_std_mps2=50.0),
+                    params=ShieldParams(sphere_rate_err_radps=0.0))
+    env.reset(seed=251)
+    phase = float(np.random.default_rng(0).uniform(0, 1, 538)[251])
+    worst, uncertified = -np.inf, 0
+    for k in range(320):
+        sq = 1.0 if ((k * 0.1 / 1.5 + phase) % 1.0) < 0.5 else -1.0
+        _, _, term, trunc, info = env.step(np.array([1e6 * sq, 1e6 * sq, 0.0, sq]))
+        worst = max(worst, float(info["sphere_excursion_m"]))
+        uncertified += not info["shield_certified"]
+        assert not (term or trunc)
+    assert uncertified > 0  # the attack does reach the steps it is about
+    assert worst <= 0.0
+
+
 def test_vertical_extent_equals_a_numpy_simulation_of_its_model():
     """The certificate's closed-form vertical extent (compiled) against a fine NumPy
     simulation of the same model: lag-shifted double integrator, the command for one period,

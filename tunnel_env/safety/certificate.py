@@ -321,8 +321,8 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
 
 # Per-env state the margins read (indices into a small work vector).
 (_PX, _VX, _TX, _WX, _PY, _VY, _TY, _WY, _SZ, _VZ, _CPSI, _SPSI,
- _EX, _EVX, _EY, _EVY, _ZS, _ZV, _RKEEP, _SPHERE, _AX0, _AY0, _RADIUS, _YAWERR, _YAWDOT) = range(25)
-_NST = 25
+ _EX, _EVX, _EY, _EVY, _ZS, _ZV, _RKEEP, _SPHERE, _AX0, _AY0, _RADIUS, _YAWERR, _YAWDOT, _INSPHERE) = range(26)
+_NST = 26
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -575,8 +575,9 @@ def pack_state(o, yaw_ref, yaw_ref_angle, oi, mv, st):
     inside = (o[c] >= mv[_M_CG] and o[c + 1] >= mv[_M_CC] and o[c + 2] >= mv[_M_CW]
               and o[c + 3] >= mv[_M_CW] and abs(roll) <= mv[_M_TILT] and abs(pitch) <= mv[_M_TILT]
               and abs(yaw_ref) <= mv[_M_YAWR] + 1e-6 and abs(st[_YAWERR]) <= YAW_TRACK_RAD)
+    st[_INSPHERE] = 1.0 if radius > 0.0 and qx * qx + qy * qy + qz * qz <= radius * radius else 0.0
     if radius > 0.0:
-        inside = inside and qx * qx + qy * qy + qz * qz <= radius * radius
+        inside = inside and st[_INSPHERE] > 0.0
     return inside
 
 
@@ -643,8 +644,12 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
             ks_x, ks_y, ks_z, ks_m = buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3]
             moved = True
             m_sphere = m_backup  # the chosen point is certified exactly when the backup is
-    # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them.
-    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and m_sphere >= 0.0
+    # Case I with the sphere inside the surfaces' limits: a certified sphere certifies them,
+    # and while the vehicle is in the sphere (every rotor 0.28 m or more from a surface at
+    # the default config) an uncertified step keeps the sphere's backup: the surfaces'
+    # stages would otherwise override it (their vertical search could pick a climb that
+    # leaves the sphere: red team 5). Outside the sphere the surfaces' stages guard them.
+    covered = radius > 0.0 and mv[_M_SINSIDE] > 0.0 and (m_sphere >= 0.0 or st[_INSPHERE] > 0.0)
     # Cases II and III: a governor on the speed along the tunnel (not a surface, so not part
     # of the certificate; Case I's sphere bounds it): the command along the motion may not
     # exceed SPEED_GAIN times the speed left below speed_along_max, the speed taken where
@@ -688,8 +693,8 @@ def _filter_one(o, action, yaw_ref, yaw_ref_angle, oi, mv, out, st, buf, cs, a0)
         kw_x, kw_y, kw_z, kw_m = buf[_KNOWN], buf[_KNOWN + 1], buf[_KNOWN + 2], buf[_KNOWN + 3]
         moved = True
     # The final action against every condition (a later stage may move an earlier one's).
-    if covered:  # the sphere stage's action, certified there
-        certified = inside
+    if covered:  # the sphere stage's action, certified there if its margin is
+        certified = inside and m_sphere >= 0.0
     elif moved:  # the final action against every condition (a later stage may move an earlier one's)
         # A margin already evaluated at this very command is not evaluated again, and the
         # walls' is asked only for its sign (floor 0: the nearer wall's miss settles it).
