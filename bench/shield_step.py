@@ -3,9 +3,11 @@ and batched, optionally beside another tree's shield (e.g. the commit before).
 
     python bench/shield_step.py [--rounds 5] [--num-envs 256 4096] [--steps 20]
     python bench/shield_step.py --against DIR     # also DIR's tunnel_env, same protocol
+    python bench/shield_step.py --actions zero    # the floor: a hover the shield passes
 
 Per task (bounding = Case I, proximity = Case III), wind at its bound, uniform random
-actions (seeded): the vector env's env-steps/s with and without ``CBFShieldVector`` in
+actions (seeded; ``--actions zero``: the zero command, which the shield mostly passes,
+so the cost of checking alone): the vector env's env-steps/s with and without ``CBFShieldVector`` in
 the same round, alternating, median over rounds, and their ratio; and the single-env
 shield's filter cost per step (median and 95th percentile, microseconds), timed around
 the filter call alone. ``--against DIR`` runs the same measurement with ``PYTHONPATH``
@@ -39,7 +41,11 @@ def _env_id() -> str:
     return "TunnelFlight-v1" if "TunnelFlight-v1" in gym.envs.registry else "TunnelFlight-v0"
 
 
-def vector_rates(task: str, num_envs: int, steps: int) -> tuple[float, float]:
+def _actions(rng, kind: str, shape) -> np.ndarray:
+    return (rng.uniform(-1, 1, shape) if kind == "uniform" else np.zeros(shape)).astype(np.float32)
+
+
+def vector_rates(task: str, num_envs: int, steps: int, kind: str = "uniform") -> tuple[float, float]:
     """(unshielded, shielded) env-steps/s of the native vector env, one after the other."""
     import tunnel_env  # noqa: F401
     from tunnel_env.shield import CBFShieldVector
@@ -52,8 +58,8 @@ def vector_rates(task: str, num_envs: int, steps: int) -> tuple[float, float]:
             env = CBFShieldVector(env)
         rng = np.random.default_rng(0)
         env.reset(seed=0)
-        env.step(rng.uniform(-1, 1, (num_envs, 4)).astype(np.float32))  # compile / warm up
-        acts = [rng.uniform(-1, 1, (num_envs, 4)).astype(np.float32) for _ in range(steps)]
+        env.step(_actions(rng, kind, (num_envs, 4)))  # compile / warm up
+        acts = [_actions(rng, kind, (num_envs, 4)) for _ in range(steps)]
         t = time.perf_counter()
         for a in acts:
             env.step(a)
@@ -93,13 +99,13 @@ def measure(args) -> dict:
     for task in TASKS:
         res[task] = {"single_us": single_filter_us(task)}
         for n in args.num_envs:
-            res[task][str(n)] = vector_rates(task, n, args.steps)
+            res[task][str(n)] = vector_rates(task, n, args.steps, args.actions)
     return res
 
 
 def _in_tree(tree: Path, args) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    cmd = [sys.executable, __file__, "--worker", "--steps", str(args.steps), "--num-envs",
+    cmd = [sys.executable, __file__, "--worker", "--steps", str(args.steps), "--actions", args.actions, "--num-envs",
            *map(str, args.num_envs)]
     out = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -110,6 +116,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=20, help="vector steps timed per rate")
     ap.add_argument("--num-envs", type=int, nargs="+", default=[256, 4096])
+    ap.add_argument("--actions", choices=("uniform", "zero"), default="uniform",
+                    help="the vector envs' actions (the single-env cost always uses uniform ones)")
     ap.add_argument("--against", metavar="DIR", help="another tree (e.g. git archive of the commit before)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
