@@ -105,7 +105,6 @@ def main():
         kw["randomize"] = True
     env = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=n, vectorization_mode="vector_entry_point", **kw))
     lay = env.unwrapped.obs_layout
-    R = env.unwrapped.config.sphere_radius_m
     sim = Sim(env)
     rng = np.random.default_rng(a.seed)
     obs, _ = env.reset(seed=a.seed)

@@ -95,7 +95,6 @@ def main():
     obs, _ = env.reset(seed=a.seed)
     rng = np.random.default_rng(a.seed)
     phase = rng.uniform(0, 1, n)
-    T = a.steps * dt
     if a.family in ("square", "chirp"):
         D = np.stack([r["dv"] for r in g])
         SC = np.array([r["sc"] for r in g])[:, None]
