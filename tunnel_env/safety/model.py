@@ -34,8 +34,8 @@ class ShieldParams:
         candidate period, added toward each wall at the start of the walls' backups (rad/s,
         [0, 2]; measured, docs/shield.md).
     :param sphere_rate_err_radps: the same allowance in the Case I sphere's backups (rad/s,
-        [0, 2]; 0.3 as for the walls: Case I's measured error is 0.23 rad/s at the 99.9th
-        percentile, docs/shield.md).
+        [0, 2]; 0.3 as for the walls: Case I's measured error behind this shield is
+        0.18-0.20 rad/s at the 99.9th percentile, docs/shield.md).
     :param margin_m: distance kept on top of each surface's safe distance and inside
         the Case I sphere (m, [0, 0.2]).
     :param reserve_m: the agent's action (and the closest replacement) must keep this much
