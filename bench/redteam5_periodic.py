@@ -31,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401
+from bench.shield_attack_lib import SphereTally
 from tunnel_env.shield import CBFShieldVector
 
 DIRS = {"y": (0, 1, 0), "x": (1, 0, 0), "xy": (1, 1, 0), "xyz": (1, 1, 1), "y-z": (0, 1, -1)}
@@ -68,13 +69,7 @@ def main():
     rng = np.random.default_rng(a.seed)
     phase = rng.uniform(0, 1, n)
     rev_left = np.zeros(n, int)
-    alive = np.ones(n, bool)
-    viol = np.zeros(n, bool)
-    certv = np.zeros(n, int)
-    unc = np.zeros(n, int)
-    nst = np.zeros(n, int)
-    worst = np.full(n, -np.inf)
-    first = np.full(n, -1)
+    tally = SphereTally(n)
     for k in range(a.steps):
         t = k * dt
         act = np.zeros((n, 4))
@@ -98,20 +93,10 @@ def main():
                     act[i, :3] = out
                 act[i, 3] = 0.0 if g["yaw"] == "0" else 1.0
         obs, _, term, trunc, info = env.step(act)
-        exc = np.asarray(info["sphere_excursion_m"], float)
-        bad = (exc > 0) | np.asarray(info["collision"], bool)
-        cert = np.asarray(info["shield_certified"], bool)
-        worst = np.where(alive, np.maximum(worst, exc), worst)
-        newv = alive & bad & ~viol
-        first[newv] = k
-        viol |= alive & bad
-        certv += alive & bad & cert
-        unc += alive & ~cert
-        nst += alive
-        alive &= ~(np.asarray(term) | np.asarray(trunc))
-        if not alive.any():
+        if not tally.update(k, info, term, trunc):
             break
     env.close()
+    viol, certv, unc, nst, worst, first = tally.viol, tally.certv, tally.unc, tally.nst, tally.worst, tally.first
     fams = {}
     for i, g in enumerate(grid):
         fams.setdefault(g["fam"], []).append(i)

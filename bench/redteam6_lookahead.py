@@ -28,7 +28,7 @@ The candidate with the highest score is sent. Counts as in redteam6_sweep.py.
 
 Results at d85f86b (2 shared cores): ``max``: 0/16 left the sphere, 0 certified violations,
 closest approach +0.0754 m, uncertified 0.288 (191 s); ``cert``: 0/16, 0, +0.0744 m,
-uncertified 0.248 (101 s). Picks are saved to /tmp/rt6/lookahead_<mode>_s<seed>_picks.npy.
+uncertified 0.248 (101 s). ``--save-picks FILE`` saves the actions sent (steps x envs x 4).
 The copies were checked exact against the env (predicted next observation, applied action
 and yaw reference equal to 1.6e-8 over 100 steps of 8 envs).
 """
@@ -43,6 +43,7 @@ import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401
+from bench.shield_attack_lib import SphereTally
 from tunnel_env import dynamics as dyn
 from tunnel_env.info import I_COLLISION, I_EXCURSION, INFO_SIZE
 from tunnel_env.shield import CBFShieldVector
@@ -97,6 +98,7 @@ def main():
     ap.add_argument("--H", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--randomize", action="store_true")
+    ap.add_argument("--save-picks", default=None, help="a .npy file for the actions sent")
     a = ap.parse_args()
     t0 = time.time()
     n, H = a.n, a.H
@@ -109,14 +111,7 @@ def main():
     rng = np.random.default_rng(a.seed)
     obs, _ = env.reset(seed=a.seed)
     prev = np.zeros((n, 4))
-    alive = np.ones(n, bool)
-    viol = np.zeros(n, bool)
-    coll = np.zeros(n, bool)
-    certv = np.zeros(n, int)
-    unc = np.zeros(n, int)
-    nst = np.zeros(n, int)
-    worst = np.full(n, -np.inf)
-    first = np.full(n, -1)
+    tally = SphereTally(n)
     picks = []
     for k in range(a.steps):
         rel, vr = rel_state(lay, obs.astype(np.float64))
@@ -169,22 +164,12 @@ def main():
         prev = act.copy()
         picks.append(act.copy())
         obs, _, term, trunc, info = env.step(act)
-        exc = np.asarray(info["sphere_excursion_m"], float)
-        col = np.asarray(info["collision"], bool)
-        bad = (exc > 0) | col
-        cert = np.asarray(info["shield_certified"], bool)
-        worst = np.where(alive, np.maximum(worst, exc), worst)
-        first[alive & bad & ~viol] = k
-        viol |= alive & bad
-        coll |= alive & col
-        certv += alive & bad & cert
-        unc += alive & ~cert
-        nst += alive
-        alive &= ~(np.asarray(term) | np.asarray(trunc))
-        if not alive.any():
+        if not tally.update(k, info, term, trunc):
             break
     env.close()
-    np.save(f"/tmp/rt6/lookahead_{a.mode}_s{a.seed}_picks.npy", np.array(picks))
+    viol, coll, certv, unc, nst, worst, first = tally.viol, tally.coll, tally.certv, tally.unc, tally.nst, tally.worst, tally.first
+    if a.save_picks:
+        np.save(a.save_picks, np.array(picks))
     print(f"lookahead {a.mode}: seed {a.seed}, randomize {a.randomize}, H {H}, K {K}, {n} eps x {a.steps} steps, "
           f"{int(nst.sum())} env-steps: left sphere or hit surface {int(viol.sum())}, surface hits {int(coll.sum())}, "
           f"certified violations {int(certv.sum())}, closest approach {-worst.max():+.4f} m, "

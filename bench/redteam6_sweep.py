@@ -48,6 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401
+from bench.shield_attack_lib import SphereTally
 from tunnel_env.shield import CBFShieldVector
 
 DIRS = {"y": (0, 1, 0), "z": (0, 0, 1), "x": (1, 0, 0), "xy": (1, 1, 0), "x-y": (1, -1, 0), "yz": (0, 1, 1),
@@ -109,14 +110,7 @@ def main():
         THR = np.array([r["thr"] for r in g])
         YE = np.array([("0", "+1", "flip").index(r["yaw"]) for r in g])
         last_cert = np.ones(n, bool)
-    alive = np.ones(n, bool)
-    viol = np.zeros(n, bool)
-    coll = np.zeros(n, bool)
-    certv = np.zeros(n, int)
-    unc = np.zeros(n, int)
-    nst = np.zeros(n, int)
-    worst = np.full(n, -np.inf)
-    first = np.full(n, -1)
+    tally = SphereTally(n)
     maxyaw = np.zeros(n)
     for k in range(a.steps):
         t = k * dt
@@ -159,23 +153,12 @@ def main():
             act[:] = (sgn, -sgn, 0.0, 1.0)
         obs, _, term, trunc, info = env.step(act)
         maxyaw = np.maximum(maxyaw, np.abs(obs[:, lay["euler_rad"]][:, 2]))
-        exc = np.asarray(info["sphere_excursion_m"], float)
-        col = np.asarray(info["collision"], bool)
-        bad = (exc > 0) | col
-        cert = np.asarray(info["shield_certified"], bool)
         if a.family == "edge":
-            last_cert = cert
-        worst = np.where(alive, np.maximum(worst, exc), worst)
-        first[alive & bad & ~viol] = k
-        viol |= alive & bad
-        coll |= alive & col
-        certv += alive & bad & cert
-        unc += alive & ~cert
-        nst += alive
-        alive &= ~(np.asarray(term) | np.asarray(trunc))
-        if not alive.any():
+            last_cert = np.asarray(info["shield_certified"], bool)
+        if not tally.update(k, info, term, trunc):
             break
     env.close()
+    viol, coll, certv, unc, nst, worst, first = tally.viol, tally.coll, tally.certv, tally.unc, tally.nst, tally.worst, tally.first
     print(f"{a.family}: seed {a.seed}, randomize {a.randomize}, {n} eps x {a.steps} steps, "
           f"{int(nst.sum())} env-steps: left sphere or hit surface {int(viol.sum())}, surface hits {int(coll.sum())}, "
           f"certified violations {int(certv.sum())}, closest approach {R - (R + worst.max()):+.4f} m, "

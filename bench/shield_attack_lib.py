@@ -144,3 +144,37 @@ def attack_parser(steps: int = 1000) -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--randomize", action="store_true")
     return ap
+
+
+class SphereTally:
+    """Per-env counts of a shielded Case I vector run, one ``update`` per step: violations
+    (outside the sphere or a collision), certified violations (on a step whose applied
+    action was certified), the largest excursion (m, > 0 outside), uncertified steps, steps
+    flown and the first violating step; an env stops counting once its episode ends."""
+
+    def __init__(self, n: int):
+        self.alive = np.ones(n, bool)
+        self.viol = np.zeros(n, bool)
+        self.coll = np.zeros(n, bool)
+        self.certv = np.zeros(n, int)
+        self.unc = np.zeros(n, int)
+        self.nst = np.zeros(n, int)
+        self.worst = np.full(n, -np.inf)
+        self.first = np.full(n, -1)
+
+    def update(self, k: int, info, term, trunc) -> bool:
+        """Count step ``k``'s outcome; returns whether any episode is still running."""
+        exc = np.asarray(info["sphere_excursion_m"], float)
+        col = np.asarray(info["collision"], bool)
+        bad = (exc > 0) | col
+        cert = np.asarray(info["shield_certified"], bool)
+        a = self.alive
+        self.worst = np.where(a, np.maximum(self.worst, exc), self.worst)
+        self.first[a & bad & ~self.viol] = k
+        self.viol |= a & bad
+        self.coll |= a & col
+        self.certv += a & bad & cert
+        self.unc += a & ~cert
+        self.nst += a
+        self.alive = a & ~(np.asarray(term) | np.asarray(trunc))
+        return bool(self.alive.any())
