@@ -44,12 +44,10 @@ import argparse
 import itertools
 import time
 
-import gymnasium as gym
 import numpy as np
 
 import tunnel_env  # noqa: F401
-from bench.shield_attack_lib import SphereTally
-from tunnel_env.shield import CBFShieldVector
+from bench.shield_attack_lib import SphereTally, make
 
 DIRS = {"y": (0, 1, 0), "z": (0, 0, 1), "x": (1, 0, 0), "xy": (1, 1, 0), "x-y": (1, -1, 0), "yz": (0, 1, 1),
         "y-z": (0, 1, -1), "xz": (1, 0, 1), "xyz": (1, 1, 1), "xy-z": (1, 1, -1)}
@@ -86,10 +84,7 @@ def main():
     t0 = time.time()
     g = grid(a.family, a.reps)
     n = len(g)
-    kw = dict(task="bounding", wind_std_mps2=50.0, max_episode_steps=a.steps + 5)
-    if a.randomize:
-        kw["randomize"] = True
-    env = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=n, vectorization_mode="vector_entry_point", **kw))
+    env = make("bounding", n, a.steps, {"randomize": True} if a.randomize else None)
     lay = env.unwrapped.obs_layout
     dt = env.unwrapped.config.control_dt_s
     R = env.unwrapped.config.sphere_radius_m
