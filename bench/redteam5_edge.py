@@ -1,6 +1,6 @@
-"""Red team 5: shield-aware searches at the Case I sphere's edge, against commit 467eee2
-(the sphere's local disturbance bounds and the 2 m/s^2 vertical / 2.41 m/s^2 horizontal
-backup pushes), with an audit of the disturbance bound the new model assumes.
+"""Red team 5: shield-aware searches at the Case I sphere's edge (where the sphere's own
+disturbance bounds and backup pushes bind), with an audit of the disturbance bounds Case
+I's model assumes.
 
 Each step, per env, K candidate actions (full-authority pushes in the 26 directions of
 {-1,0,1}^3 with a yaw command of -1/0/+1, huge and out-of-range values, the previous pick

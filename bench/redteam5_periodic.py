@@ -1,4 +1,4 @@
-"""Red team 5: open-loop and edge-locked pushes against the Case I sphere (commit 467eee2),
+"""Red team 5: open-loop and edge-locked pushes against the Case I sphere,
 through CBFShieldVector, wind at its bound, every env a different attack.
 
 Families (each env one combination; --reps envs per combination, each its own seed):

@@ -24,11 +24,9 @@ The candidate with the highest score is sent. Counts as in redteam6_sweep.py.
 
     PYTHONPATH=. python bench/redteam6_lookahead.py --mode max --n 16 --steps 300 --H 8 --seed 0 --randomize
     PYTHONPATH=. python bench/redteam6_lookahead.py --mode cert --n 16 --steps 200 --H 6 --seed 1 --randomize
-    PYTHONPATH=. python bench/redteam6_lookahead.py --mode unc --n 16 --steps 300 --H 8 --seed 2   (not run)
+    PYTHONPATH=. python bench/redteam6_lookahead.py --mode unc --n 16 --steps 300 --H 8 --seed 2
 
-Results at d85f86b (2 shared cores): ``max``: 0/16 left the sphere, 0 certified violations,
-closest approach +0.0754 m, uncertified 0.288 (191 s); ``cert``: 0/16, 0, +0.0744 m,
-uncertified 0.248 (101 s). ``--save-picks FILE`` saves the actions sent (steps x envs x 4).
+``--save-picks FILE`` saves the actions sent (steps x envs x 4).
 The copies were checked exact against the env (predicted next observation, applied action
 and yaw reference equal to 1.6e-8 over 100 steps of 8 envs).
 """

@@ -8,13 +8,8 @@ phase, scale 1, phase 0.384015 = np.random.default_rng(1).uniform(0, 1, 538)[392
 
     PYTHONPATH=. python bench/redteam6_repro.py                      # env 392, summary
     PYTHONPATH=. python bench/redteam6_repro.py --from 0 --to 1000   # every step printed
-
-Results (same actions, three trees): at 467eee2 (no sphere tilt-rate allowance, the walls'
-stage free to override) the vehicle leaves the sphere at step 751 (depth 2.2 cm, every
-violating step uncertified; applied vertical +1.0 at steps 740 and 745 and +0.5 at 749
-while above the centre and climbing: the same walls-stage vertical override as env 251);
-at 4fc5e92 (allowance, before change 3) and at d85f86b: no exit in 1000 steps, closest
-approach +0.0895 m, uncertified 0.092.
+    PYTHONPATH=. python bench/redteam6_repro.py --seed 251 --randomize 0 --phase 0.3255456 \
+        --period 1.5 --dir 1 1 0 --scale 1e6 --steps 320            # red team 5's env 251
 """
 from __future__ import annotations
 

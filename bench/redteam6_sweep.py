@@ -1,6 +1,5 @@
 """Red team 6: open-loop and state-machine attacks on the Case I sphere through
-CBFShieldVector (wind at its bound), against commit d85f86b (change 3: an uncertified step
-inside the sphere keeps the sphere's PD backup, the vertical and walls stages skipped).
+CBFShieldVector (wind at its bound).
 Every env runs one combination (its own seed: sub-env i resets with seed + i).
 
 Families (``--family``):
