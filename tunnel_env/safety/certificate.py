@@ -54,6 +54,8 @@ _M_CG, _M_CC, _M_CW, _M_TILT = (M["min_clear_ground"], M["min_clear_ceiling"], M
                                 M["tilt_max_rad"])
 _M_YAWR, _M_HOLDYAW, _M_YBAND, _M_RES, _M_SINSIDE = (M["yaw_rate_max"], M["hold_yaw"], M["yaw_band"],
                                                      M["reserve_m"], M["sphere_inside_limits"])
+_M_SEPS, _M_GE, _M_GC, _M_UP, _M_LO = (M["settle_eps"], M["settle_ge0"], M["settle_gc0"], M["settle_up0"],
+                                       M["settle_lo0"])
 
 # Observation fields the kernel reads, packed by obs_index (ObsLayout names).
 OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "clearance_m",
@@ -241,6 +243,68 @@ def _side_step(p, v, t, w, al, ext, side, goal, tau, fz_lo, fz_hi, lim, h, km, d
     return p, v, t, w, al, ext, vq, done
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _settle_bounds(xe, xw, xa, mv):
+    """(largest later |tilt error|, largest later |torque command|) of one tilt axis from
+    (error, rate, motor state) while no clip binds, linearised (model.settle_terms)."""
+    ae, aw, aa = abs(xe), abs(xw), abs(xa)
+    eb = mv[_M_GE] * ae + mv[_M_GE + 1] * aw + mv[_M_GE + 2] * aa
+    return eb, mv[_M_GC] * ae + mv[_M_GC + 1] * aw + mv[_M_GC + 2] * aa
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _settle_sum(xe, xw, xa, mv):
+    """The largest later sum of tilt errors e_1 + ... + e_k (rad, >= 0) of one tilt axis
+    while no clip binds."""
+    s = xe * (mv[_M_UP] if xe >= 0.0 else mv[_M_LO])
+    s += xw * (mv[_M_UP + 1] if xw >= 0.0 else mv[_M_LO + 1])
+    s += xa * (mv[_M_UP + 2] if xa >= 0.0 else mv[_M_LO + 2])
+    return max(s, 0.0)
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _tail_extent(p, v, ext, side, tau, d, h, fz_lo, sec2, a_net, e_sum):
+    """The rollout's excursion toward ``side``, continued for ever, once the pushing axis has
+    settled: its tilt error e stays within settle_eps and short of the goal's tilt, so the
+    push is at least fz_lo tan(|goal| - e) >= a_net + d - fz_lo sec^2(goal) e (tan is
+    convex). The speed toward the side at step j then never exceeds vq = its present value
+    plus h fz_lo sec^2 times the largest sum of later errors ``e_sum``, less j h a_net, and
+    each step moves the position (disturbance included) by h (speed - d h / 2): the largest
+    partial sum of that bounds every later excursion of the rollout (the same steps)."""
+    vq = side * v + d * tau + h * fz_lo * sec2 * e_sum - 0.5 * d * h
+    n = math.floor(vq / (h * a_net)) if vq > 0.0 else 0.0
+    return max(ext, side * p + 0.5 * d * tau * tau + h * (n * vq - 0.5 * h * a_net * n * (n + 1.0)))
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _sphere_settled(p, v, t, w, al, ext, side, goal, tau, fz_lo, lim, h, d, sec2, a_net, mv):
+    """_tail_extent for a sphere backup's axis (_side_step) if it has settled (every later
+    torque command inside ``lim``, the angle law's sin(e) counted), else -inf."""
+    xe, xw, xa = side * (t - goal), side * w, side * al  # positive: less push away
+    eb, cb = _settle_bounds(xe, xw, xa, mv)
+    cb += mv[_M_KRATE] * mv[_M_KANG] * eb * eb * eb / 6.0  # |e - sin e| <= |e|^3 / 6
+    if not (a_net > 0.0 and mv[_M_SEPS] > 0.0 and eb <= mv[_M_SEPS] and eb < abs(goal) and cb <= lim):
+        return -np.inf
+    return _tail_extent(p, v, ext, side, tau, d, h, fz_lo, sec2, a_net, _settle_sum(xe, xw, xa, mv))
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _wall_settled(p, v, t, w, al, tx, wx, alx, ext, side, goal, tau, fz_lo, lim, h, d, sec2, a_net, mv):
+    """_tail_extent for a wall backup (_wall_step) if both tilt axes have settled (the
+    pushing one toward ``goal``, x toward level; every later torque pair inside the body
+    frame's limits, which then do not bind, and the geometric error's sin(a) / a
+    counted), else -inf."""
+    xe, xw, xa = side * (t - goal), side * w, side * al
+    eb, cb = _settle_bounds(xe, xw, xa, mv)
+    ebx, cbx = _settle_bounds(tx, wx, alx, mv)
+    k = mv[_M_KRATE] * mv[_M_KANG] * (eb * eb + ebx * ebx) / 6.0  # |e (1 - sin(a) / a)| <= |e| a^2 / 6
+    c = math.sqrt((cb + k * eb) ** 2 + (cbx + k * ebx) ** 2)
+    if not (a_net > 0.0 and mv[_M_SEPS] > 0.0 and eb <= mv[_M_SEPS] and ebx <= mv[_M_SEPS] and eb < abs(goal)
+            and math.sqrt(2.0) * c <= lim and c <= mv[_M_TACC]):
+        return -np.inf
+    return _tail_extent(p, v, ext, side, tau, d, h, fz_lo, sec2, a_net, _settle_sum(xe, xw, xa, mv))
+
+
 @njit(cache=True, fastmath=_FM)
 def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
     """left - X^2 when that is < 0 already, else left - X^2 - Y^2, with X and Y (m, >= 0)
@@ -269,6 +333,9 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
     p2, v2, t2, w2, al2 = cs[0], cs[1] - err, cs[2], cs[3] - ew, cs[4]
     p3, v3, t3, w3, al3 = cs[5], cs[6] + err, cs[7], cs[8] + ew, cs[9]
     p4, v4, t4, w4, al4 = cs[5], cs[6] - err, cs[7], cs[8] - ew, cs[9]
+    tan_q = math.tan(abs(goal1))  # the settled tail (_tail_extent): the push once at the goal
+    sec2 = 1.0 + tan_q * tan_q
+    net_x, net_y = fz_lo * tan_q - d_x, fz_lo * tan_q - d_y
     tau = t0
     vq1 = vq2 = vq3 = vq4 = 0.0
     on1 = on2 = on3 = on4 = True
@@ -280,18 +347,38 @@ def _sphere_left(cs, left, err, e0, push, d_x, d_y, mv):
             p1, v1, t1, w1, al1, e1, vq1, done = _side_step(p1, v1, t1, w1, al1, e1, 1.0, goal1, tau, fz_lo,
                                                             fz_hi, lim, h, km, d_x, mv)
             on1 = not done
+            if on1:
+                u = _sphere_settled(p1, v1, t1, w1, al1, e1, 1.0, goal1, tau, fz_lo, lim, h, d_x, sec2,
+                                    net_x, mv)
+                if u > -np.inf:
+                    e1, on1 = u, False
         if on2:
             p2, v2, t2, w2, al2, e2, vq2, done = _side_step(p2, v2, t2, w2, al2, e2, -1.0, goal2, tau, fz_lo,
                                                             fz_hi, lim, h, km, d_x, mv)
             on2 = not done
+            if on2:
+                u = _sphere_settled(p2, v2, t2, w2, al2, e2, -1.0, goal2, tau, fz_lo, lim, h, d_x, sec2,
+                                    net_x, mv)
+                if u > -np.inf:
+                    e2, on2 = u, False
         if on3:
             p3, v3, t3, w3, al3, e3, vq3, done = _side_step(p3, v3, t3, w3, al3, e3, 1.0, goal1, tau, fz_lo,
                                                             fz_hi, lim, h, km, d_y, mv)
             on3 = not done
+            if on3:
+                u = _sphere_settled(p3, v3, t3, w3, al3, e3, 1.0, goal1, tau, fz_lo, lim, h, d_y, sec2,
+                                    net_y, mv)
+                if u > -np.inf:
+                    e3, on3 = u, False
         if on4:
             p4, v4, t4, w4, al4, e4, vq4, done = _side_step(p4, v4, t4, w4, al4, e4, -1.0, goal2, tau, fz_lo,
                                                             fz_hi, lim, h, km, d_y, mv)
             on4 = not done
+            if on4:
+                u = _sphere_settled(p4, v4, t4, w4, al4, e4, -1.0, goal2, tau, fz_lo, lim, h, d_y, sec2,
+                                    net_y, mv)
+                if u > -np.inf:
+                    e4, on4 = u, False
         if x_open and not (on1 or on2):
             x_open = False
             ex = max(max(0.0, e1), e2)
@@ -381,6 +468,8 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
     p2, t2, w2, al2, tx2, wx2, alx2 = p1, t1, cs[8] + s2 * ew, al1, tx1, wx1, alx1
     lim1 = mv[_M_YHI] if s1 > 0.0 else -mv[_M_YLO]
     lim2 = mv[_M_YHI] if s2 > 0.0 else -mv[_M_YLO]
+    tan_q = math.tan(abs(goal1))  # the settled tail (_tail_extent): the push once at the goal
+    sec2, a_net = 1.0 + tan_q * tan_q, fz_lo * tan_q - d
     tau = t0
     vq1 = vq2 = 0.0
     on1 = on2 = True
@@ -390,6 +479,11 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
             p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, vq1, done = _wall_step(
                 p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, s1, goal1, tau, fz_lo, fz_hi, lim, cpsi, spsi, h,
                 km, d, mv)
+            if not done:
+                u = _wall_settled(p1, v1, t1, w1, al1, tx1, wx1, alx1, ext1, s1, goal1, tau, fz_lo, lim, h, d, sec2,
+                                  a_net, mv)
+                if u > -np.inf:
+                    ext1, done = u, True
             if done:
                 on1 = False
                 if min(np.inf, lim1 - ext1) < floor:
@@ -399,6 +493,11 @@ def _wall_margins(cs, first, push, d, cpsi, spsi, floor, mv, buf):
             p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, vq2, done = _wall_step(
                 p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, s2, goal2, tau, fz_lo, fz_hi, lim, cpsi, spsi, h,
                 km, d, mv)
+            if not done:
+                u = _wall_settled(p2, v2, t2, w2, al2, tx2, wx2, alx2, ext2, s2, goal2, tau, fz_lo, lim, h, d, sec2,
+                                  a_net, mv)
+                if u > -np.inf:
+                    ext2, done = u, True
             on2 = not done
         if not (on1 or on2):
             break

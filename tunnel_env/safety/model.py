@@ -122,6 +122,11 @@ MODEL_FIELDS = (
     "yaw_rate_max", "hold_yaw", "yaw_band", "reserve_m",
     "speed_along_max",  # Cases II and III: the speed along the tunnel kept (m/s)
     "sphere_inside_limits",  # 1: the Case I sphere lies inside the surfaces' limits on the centre
+    # the backups' settled tail (settle_terms): the tilt error it allows (rad, 0: off), bounds
+    # per unit (e, w, al) on every later |tilt error| and |torque command|, and the largest
+    # and smallest later sum of tilt errors
+    "settle_eps", "settle_ge0", "settle_ge1", "settle_ge2", "settle_gc0", "settle_gc1", "settle_gc2",
+    "settle_up0", "settle_up1", "settle_up2", "settle_lo0", "settle_lo1", "settle_lo2",
 )
 M = {name: i for i, name in enumerate(MODEL_FIELDS)}
 
@@ -209,6 +214,61 @@ def _sphere_terms(config: TunnelFlightConfig, params: ShieldParams, ev: float) -
     return {"sphere_push_h": push_h, "sphere_push_v": push_v, "sphere_d_h": d_h, "sphere_d_v": d_v}
 
 
+# The settled tail's largest tilt error (rad) and the inflation of its linear bounds: the angle
+# law's sin(e) and the geometric error's sin(a) / a are linearised there (gain change at most
+# eps^2 / 3 = 0.33 % at 0.1 rad; the bounds are taken at both ends of that range and inflated).
+SETTLE_EPS_RAD, SETTLE_INFLATE = 0.1, 1.02
+
+
+def _rollout_matrix(gain: float, rate_gain: float, km: float, h: float) -> np.ndarray:
+    """One BRAKE_STEP_S rollout step of one tilt axis (certificate._att_step) without its
+    clips: (e, w, al) -> (e, w, al), e the tilt error to a held target."""
+    al = np.array([-km * rate_gain * gain, -km * rate_gain, 1.0 - km])
+    w = np.array([0.0, 1.0, 0.0]) + h * al
+    e = np.array([1.0, 0.0, 0.0]) + h * w
+    return np.array([e, w, al])
+
+
+def settle_terms(config: TunnelFlightConfig) -> dict:
+    """Bounds that let a backup's rollout stop once its tilt axes are *settled*.
+
+    While no clip binds (angle law linear, rate and torque commands inside their limits) a
+    tilt axis follows x_{k+1} = A x_k, x = (tilt error, rate, motor state). For every later
+    step: |e_k| <= ge . |x_0|, |c_k| <= gc . |x_0| (c the rate loop's torque command), and
+    the sum of e_1..e_k lies between lo . x_0 and up . x_0 taken per component (x_i up_i
+    for x_i >= 0, x_i lo_i otherwise). The certificate uses them once these bounds keep the
+    clips from binding: the rest of the backup is then a deceleration in closed form
+    (docs/shield.md). ``settle_eps`` is 0 (the tail is off) when A is not stable.
+    """
+    h = BRAKE_STEP_S
+    lag = config.motor_time_constant_s
+    km = 1.0 - math.exp(-h / lag) if lag > 0 else 1.0
+    gain, rate_gain = config.att_angle_gain_1ps, config.att_rate_gain_1ps
+    eps = min(SETTLE_EPS_RAD, 0.9 * config.att_angle_accel_radps2 / gain ** 2,
+              0.9 * config.att_rate_limit_radps / gain)
+    ge, gc, up, lo = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    stable = True
+    for g in (gain, gain * (1.0 - eps ** 2 / 3.0)):
+        a = _rollout_matrix(g, rate_gain, km, h)
+        if max(abs(np.linalg.eigvals(a))) >= 0.999:
+            stable = False
+            break
+        ak, total = np.eye(3), np.zeros(3)
+        for _ in range(100000):
+            ge = np.maximum(ge, np.abs(ak[0]))
+            gc = np.maximum(gc, rate_gain * np.abs(-g * ak[0] - ak[1]))
+            ak = a @ ak
+            total = total + ak[0]
+            up, lo = np.maximum(up, total), np.minimum(lo, total)
+            if np.abs(ak).max() < 1e-13:
+                break
+    out = {"settle_eps": eps if stable else 0.0}
+    for name, vec in (("ge", ge), ("gc", gc), ("up", up), ("lo", lo)):
+        for i in range(3):
+            out[f"settle_{name}{i}"] = SETTLE_INFLATE * vec[i]
+    return out
+
+
 def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
     """The model vector (MODEL_FIELDS order) for ``config`` under ``params``.
 
@@ -277,6 +337,7 @@ def build_model(config: TunnelFlightConfig, params: ShieldParams) -> np.ndarray:
                     sphere_d_h=bp.disturbance_along(config, "lateral"),
                     sphere_d_v=bp.disturbance_along(config, "vertical"))
     vals["sphere_margin"] = mg
+    vals.update(settle_terms(config))
     if config.task == "bounding":
         zc, yc, r = config.tunnel_height_m / 2, config.tunnel_width_m / 2, config.sphere_radius_m
         vals["sphere_inside_limits"] = float(vals["y_lo"] <= yc - r and yc + r <= vals["y_hi"]
