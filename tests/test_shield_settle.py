@@ -52,7 +52,7 @@ def test_the_settled_bounds_hold_on_the_rollout_itself():
     mv = build_model(TunnelFlightConfig(task="bounding"), ShieldParams())
     rng = np.random.default_rng(0)
     lim = 0.5 * C._mix_accel(mv[M["gravity_mps2"]] - mv[M["sphere_push_v"]], mv)  # the sphere's per axis
-    scale = np.array([0.05, 0.4, 8.0])
+    scale = np.array([3 * mv[M["settle_eps"]], 0.4, 8.0])
     starts = rng.uniform(-1, 1, (200000, 3)) * scale
     res = _check_axis(starts, -0.215, lim, mv, 400)
     res = res[~np.isnan(res[:, 0])]
@@ -61,7 +61,7 @@ def test_the_settled_bounds_hold_on_the_rollout_itself():
     assert np.all(emax <= eb + 1e-12) and np.all(cmax <= cb + 1e-9) and np.all(smax <= sb + 1e-12)
     assert np.all(cmax <= lim)  # no clip bound: the linear model was the rollout
     # From a tilt error alone the bounds are the rollout's own figures, inflated by 2 %.
-    alone = _check_axis(np.array([[0.01, 0.0, 0.0], [0.02, 0.0, 0.0]]), -0.215, lim, mv, 400)
+    alone = _check_axis(np.array([[0.004, 0.0, 0.0], [0.002, 0.0, 0.0]]), -0.215, lim, mv, 400)
     assert np.all(alone[:, 5] >= 0.97 * alone[:, 2]) and np.all(alone[:, 3] >= 0.97 * alone[:, 0])
 
 
@@ -104,7 +104,8 @@ def test_the_settled_bounds_hold_for_the_walls_pair_of_axes():
     g, az = mv[M["gravity_mps2"]], mv[M["act_z"]]
     lim = min(C._mix_accel(g - az, mv), C._mix_accel(g + az, mv))
     rng = np.random.default_rng(2)
-    starts = rng.uniform(-1, 1, (100000, 6)) * np.array([0.03, 0.3, 5.0, 0.03, 0.3, 5.0])
+    e = 2 * mv[M["settle_eps"]]
+    starts = rng.uniform(-1, 1, (100000, 6)) * np.array([e, 0.3, 5.0, e, 0.3, 5.0])
     for yaw in (0.0, 0.3, -0.7):
         res = _check_pair(starts, -0.2997, lim, np.cos(yaw), np.sin(yaw), mv, 300)
         res = res[~np.isnan(res[:, 0])]

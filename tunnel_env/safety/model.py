@@ -216,8 +216,10 @@ def _sphere_terms(config: TunnelFlightConfig, params: ShieldParams, ev: float) -
 
 # The settled tail's largest tilt error (rad) and the inflation of its linear bounds: the angle
 # law's sin(e) and the geometric error's sin(a) / a are linearised there (gain change at most
-# eps^2 / 3 = 0.33 % at 0.1 rad; the bounds are taken at both ends of that range and inflated).
-SETTLE_EPS_RAD, SETTLE_INFLATE = 0.1, 1.02
+# eps^2 / 3; the bounds are taken at both ends of that range and inflated). A larger eps
+# stops the rollouts sooner but loosens the bound (`bench/shield_settle.py --eps 0.1 0.01
+# 0.005` compares them; docs/shield.md).
+SETTLE_EPS_RAD, SETTLE_INFLATE = 0.01, 1.02
 
 
 def _rollout_matrix(gain: float, rate_gain: float, km: float, h: float) -> np.ndarray:
