@@ -31,7 +31,7 @@ from numba import njit
 
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.safety import certificate as C
-from tunnel_env.safety.model import BRAKE_STEP_S, M, ROLLOUT_HORIZON_S, ShieldParams, build_model
+from tunnel_env.safety.model import BRAKE_STEP_S, ROLLOUT_HORIZON_S, M, ShieldParams, build_model
 
 N_OLD = int(round(ROLLOUT_HORIZON_S / BRAKE_STEP_S))
 
@@ -268,7 +268,7 @@ def main():
             s0 = np.nan_to_num(sf(og), nan=-np.inf)
             idx = np.argsort(s0)[-args.pop:]
             P, S = Xg[idx].copy(), s0[idx].copy()
-            for it in range(args.iters):
+            for _it in range(args.iters):
                 f = np.exp(rng.uniform(np.log(1e-5), 0.0, (len(P), 1)))
                 Q = P + rng.normal(size=P.shape) * step_scale * f
                 Q[:, -2 if not wall else -2] = np.clip(Q[:, -2 if not wall else -2], 0.1, 3.0)  # tau

@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import gymnasium as gym
 import numpy as np
 from numba import njit
 
@@ -168,7 +167,7 @@ def mode_env(args):
         obs, _ = env.reset(seed=args.seed)
         push = rng.choice([-1.0, 1.0], (n, 4))
         allres = []
-        for step in range(300):
+        for _step in range(300):
             o = np.ascontiguousarray(obs, dtype=np.float64)
             yr = np.ascontiguousarray(env._yaw_ref)
             cmds = rng.uniform(-3, 3, (n, k, 3)) * rng.choice([1e-3, 0.2, 1.0, 1.0], (n, k, 1))

@@ -25,15 +25,15 @@ if mode == "dump":
                                            task=task, wind_std_mps2=50.0))
         rng = np.random.default_rng(5)
         obs, _ = env.reset(seed=11)
-        O, Y, A = [], [], []
-        for k in range(150):
+        obs_rows, Y, A = [], [], []
+        for _k in range(150):
             acts = rng.uniform(-1, 1, (n, 4)) * rng.choice([1.0, 1e3], (n, 1))
-            O.append(obs.copy()), Y.append(env._yaw_ref.copy()), A.append(acts.copy())
+            obs_rows.append(obs.copy()), Y.append(env._yaw_ref.copy()), A.append(acts.copy())
             obs, *_ = env.step(np.clip(acts, -1, 1).astype(np.float32))
-        O, Y, A = np.concatenate(O), np.concatenate(Y), np.concatenate(A)
+        O_, Y, A = np.concatenate(obs_rows), np.concatenate(Y), np.concatenate(A)
         env.core.model[M["settle_eps"]] = 0.0
-        applied, hit, cert, _ = env.core.filter(O, A, Y)
-        data.update({f"{task}_obs": O, f"{task}_yr": Y, f"{task}_act": A, f"{task}_applied": applied,
+        applied, hit, cert, _ = env.core.filter(O_, A, Y)
+        data.update({f"{task}_obs": O_, f"{task}_yr": Y, f"{task}_act": A, f"{task}_applied": applied,
                      f"{task}_hit": hit, f"{task}_cert": cert})
     np.savez(path, **data)
     print("dumped", {t: len(data[f"{t}_obs"]) for t in tasks})
