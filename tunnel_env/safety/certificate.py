@@ -5,9 +5,10 @@ disturbance, a known backup (full braking, then at rest) keeps every constraint 
 later time under the shield's model (docs/shield.md). Horizontally the model is the
 inner loop itself, reduced per world axis: the tilt behind the square-root angle law,
 the rate loop, the torque limits shared through the mixer's headroom and the motor lag,
-rolled out at ROLLOUT_STEP_S; the disturbance enters the position as d t^2 / 2 (the
-rollout does not depend on position, so the worst case along a surface normal is the
-bound pushing toward it). Vertically the collective acts through the motor lag alone,
+rolled out at ROLLOUT_STEP_S (the backups at BRAKE_STEP_S until their tilt axes have
+settled, then bounded in closed form: _tail_extent); the disturbance enters the position
+as d t^2 / 2 (the rollout does not depend on position, so the worst case along a surface
+normal is the bound pushing toward it). Vertically the collective acts through the motor lag alone,
 so the stopping point of the lag-shifted state s~ = s + tau v, v~ = v + tau a (exact
 double integrator in the command, drifting by tau d) is used in closed form. The motors'
 state is not observed: the candidate period starts it at the rate loop's command for the
