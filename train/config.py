@@ -35,6 +35,8 @@ class TrainConfig:
     """reward penalty per unit of shield correction (action-space norm), >= 0; only with --shield train"""
     shield_penalty_mode: str = "subtract"
     """how --shield-penalty p applies to a step's reward r with correction c: subtract (r - p c) or scale (r max(0, 1 - p c): a non-negative reward stays non-negative, so ending an episode early never pays)"""
+    tracking_shaping: float = 0.0
+    """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k |p_ref - p|, potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
     shield_learn: str = "sampled"
     """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"
@@ -159,7 +161,10 @@ class TrainConfig:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if not (0.0 <= self.gae_lambda <= 1.0):
             raise ValueError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
-        for name in ("ent_coef", "shield_penalty", "lagrange_init", "lagrange_ki", "lagrange_kp",
+        if self.tracking_shaping and not self.is_tunnel:
+            raise ValueError(f"tracking_shaping needs env_id {TUNNEL_ENV_ID!r} (it reads the tracking error), "
+                             f"got {self.env_id!r}")
+        for name in ("ent_coef", "shield_penalty", "tracking_shaping", "lagrange_init", "lagrange_ki", "lagrange_kp",
                      "lagrange_kd"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):

@@ -87,10 +87,16 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
     if cfg.resolved_vec_env == "native":
         from tunnelflight.train.vec_env import make_native_sb3_vec_env
 
-        return make_native_sb3_vec_env(
+        venv = make_native_sb3_vec_env(
             n, env_kwargs(cfg, training), seed=base, shield=shielded(cfg, training),
             shield_penalty=cfg.shield_penalty if training else 0.0, shield_penalty_mode=cfg.shield_penalty_mode)
-    return make_dummy_vec_env(cfg, training, n, base)
+    else:
+        venv = make_dummy_vec_env(cfg, training, n, base)
+    if training and cfg.tracking_shaping:
+        from tunnelflight.train.shaping import TrackingShaping
+
+        venv = TrackingShaping(venv, cfg.tracking_shaping, cfg.gamma)
+    return venv
 
 
 def make_dummy_vec_env(cfg: TrainConfig, training: bool, n: int, base: int):

@@ -1,0 +1,70 @@
+"""Potential-based tracking shaping (train.shaping): each reward gains exactly
+gamma Phi(s') - Phi(s), Phi = -k |p_ref - p|, with Phi(s') from the terminal observation at a
+truncation and 0 after a termination; and a run with it trains and is switched on by the config."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from tunnelflight.train.config import TrainConfig  # noqa: E402
+from tunnelflight.train.envs import make_vec_env  # noqa: E402
+from tunnelflight.train.shaping import TrackingShaping, tracking_error_m  # noqa: E402
+from tunnelflight.train.vec_env import make_native_sb3_vec_env  # noqa: E402
+
+
+def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminations():
+    k, gamma, n = 2.0, 0.9, 4
+    # Short episodes and strong wind so truncations and terminations both occur.
+    kw = {"task": "bounding", "max_episode_steps": 15, "randomize": True, "wind_std_mps2": 2.0}
+    raw, shaped = (make_native_sb3_vec_env(n, kw, seed=None) for _ in range(2))
+    shaped = TrackingShaping(shaped, k, gamma)
+    for v in (raw, shaped):
+        v.seed(3)
+    obs = raw.reset()
+    np.testing.assert_array_equal(obs, shaped.reset())
+    rng = np.random.default_rng(0)
+    seen = {"truncated": 0, "terminated": 0}
+    for _ in range(200):
+        a = np.sign(rng.uniform(-1, 1, (n, 4))).astype(np.float32)
+        a[n // 2:] = 0.0  # these hover to the time limit; the others crash
+        o1, r1, d1, i1 = raw.step(a)
+        o2, r2, d2, i2 = shaped.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(d1, d2)
+        phi = -k * tracking_error_m(obs)
+        nxt = -k * tracking_error_m(o1)
+        for i in np.flatnonzero(d1):
+            trunc = i1[i]["TimeLimit.truncated"]
+            seen["truncated" if trunc else "terminated"] += 1
+            nxt[i] = -k * tracking_error_m(i1[i]["terminal_observation"][None])[0] if trunc else 0.0
+        np.testing.assert_allclose(r2 - r1, gamma * nxt - phi, rtol=1e-5, atol=1e-5)
+        # the logged episode returns stay the env's
+        for i in np.flatnonzero(d1):
+            assert i2[i]["episode"]["r"] == i1[i]["episode"]["r"]
+        obs = o1
+    assert seen["truncated"] and seen["terminated"], seen
+
+
+def test_tracking_error_reads_the_reference_row():
+    venv = make_native_sb3_vec_env(2, {"task": "proximity", "randomize": True}, seed=0)
+    obs = venv.reset()
+    layout = venv.get_attr("obs_layout")[0]
+    expect = np.linalg.norm(layout.ref_rel(obs)[:, 0], axis=1)
+    np.testing.assert_allclose(tracking_error_m(obs), expect, rtol=1e-6)
+    assert np.all(expect > 0.0)
+
+
+def test_config_switches_it_on_for_training_only_and_validates():
+    cfg = TrainConfig(task="proximity", n_envs=2, n_steps=8, batch_size=16, tracking_shaping=1.0)
+    assert isinstance(make_vec_env(cfg, training=True), TrackingShaping)
+    assert not isinstance(make_vec_env(cfg, training=False), TrackingShaping)
+    assert not isinstance(make_vec_env(cfg.replace(tracking_shaping=0.0), training=True), TrackingShaping)
+    with pytest.raises(ValueError, match="tracking_shaping"):
+        TrainConfig(tracking_shaping=-1.0)
+    with pytest.raises(ValueError, match="tracking_shaping"):
+        TrainConfig(env_id="Pendulum-v1", tracking_shaping=1.0)
+    with pytest.raises(ValueError, match="k_per_m"):
+        TrackingShaping(make_vec_env(cfg, training=False), 0.0, 0.99)

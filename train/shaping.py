@@ -1,0 +1,66 @@
+"""Potential-based reward shaping on the tracking error, for training only.
+
+TunnelFlight's reward exp(-(e / 0.5 m)^2) is flat once the tracking error e is past about
+1.5 m: a policy that has drifted along the tunnel gets no signal back. The wrapper adds
+
+    F = gamma Phi(s') - Phi(s),   Phi(s) = -k |p_ref - p|   (k: reward per metre)
+
+to each reward (Ng, Harada & Russell 1999: shaping of this form leaves the optimal policy
+unchanged). Phi(s') is taken at the finished step's observation (``terminal_observation``
+at an episode's end), and is 0 after a termination (an absorbing state), so a crash is
+neither cheaper nor dearer than without shaping. Monitor's episode returns (the logged
+learning curves) are the env's, unshaped: the adapter counts them below this wrapper.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from tunnel_env.layout import ObsLayout
+
+# p_ref(k) - p(k): the first row of the reference look-ahead, at the same index for every horizon
+_REF0 = ObsLayout(0)["ref_rel_m"].start
+
+
+def tracking_error_m(obs: np.ndarray) -> np.ndarray:
+    """|p_ref - p| (m) per row of raw (unnormalised) TunnelFlight observations (n, obs_dim)."""
+    return np.linalg.norm(np.asarray(obs, dtype=np.float64)[:, _REF0:_REF0 + 3], axis=1)
+
+
+class TrackingShaping(VecEnvWrapper):
+    """Adds gamma Phi(s') - Phi(s) with Phi = -k |p_ref - p| to every reward (module docstring).
+
+    Wrap the raw VecEnv (below VecNormalize: Phi reads unnormalised observations).
+
+    :param k_per_m: reward per metre of tracking error, > 0.
+    :param gamma: the learner's discount factor, in (0, 1].
+    """
+
+    def __init__(self, venv, k_per_m: float, gamma: float):
+        super().__init__(venv)
+        if not (np.isfinite(k_per_m) and k_per_m > 0.0):
+            raise ValueError(f"k_per_m must be a finite number > 0, got {k_per_m!r}")
+        if not (0.0 < gamma <= 1.0):
+            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
+        self.k_per_m, self.gamma = float(k_per_m), float(gamma)
+        self._phi = np.zeros(self.num_envs)
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._phi = -self.k_per_m * tracking_error_m(obs)
+        return obs
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        phi = -self.k_per_m * tracking_error_m(obs)  # the next episode's start where done
+        phi_next = phi.copy()
+        for i in np.flatnonzero(dones):
+            info = infos[i]
+            if info.get("TimeLimit.truncated", False):
+                phi_next[i] = -self.k_per_m * tracking_error_m(info["terminal_observation"][None])[0]
+            else:
+                phi_next[i] = 0.0  # terminated: absorbing
+        shaped = rewards + (self.gamma * phi_next - self._phi).astype(rewards.dtype)
+        self._phi = phi
+        return obs, shaped, dones, infos
