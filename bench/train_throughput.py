@@ -16,6 +16,8 @@ and the median over rounds of paired ratios. Models:
 * ``new default``: ``TrainConfig()`` (the native vector env through
   ``tunnelflight.train.vec_env.TunnelFlightSB3VecEnv``, the current n_envs / n_steps / batch_size);
 * ``new default + shield``: the same with ``shield="train"`` (``CBFShieldVector``);
+* ``new default + shield, every info key``: the same with every info key in each sub-env's
+  info dict (``info_keys=None``; training keeps only the learner's, ``train_info_keys``);
 * ``zero-cost``: the same PPO configuration on ``ZeroCostVecEnv`` (same observation and
   action shapes and n_envs, no simulation): PPO's own ceiling. Target: the shielded
   model at >= 0.8 of it;
@@ -122,7 +124,8 @@ def paths_and_shield(task: str, chunk: int, rounds: int, new_batch_size: int | N
     import torch
 
     from tunnelflight.train.config import TrainConfig
-    from tunnelflight.train.envs import make_vec_env
+    from tunnelflight.train.envs import env_kwargs, make_vec_env
+    from tunnelflight.train.vec_env import make_native_sb3_vec_env
 
     torch.set_num_threads(1)
     old = TrainConfig(task=task, vec_env="dummy", n_envs=8, n_steps=256, batch_size=256, progress_bar=False)
@@ -140,6 +143,8 @@ def paths_and_shield(task: str, chunk: int, rounds: int, new_batch_size: int | N
         "old default": build_model(old, make_vec_env(old, training=True)),
         "new default": build_model(new, make_vec_env(new, training=True)),
         "new default + shield": build_model(shielded, make_vec_env(shielded, training=True)),
+        "new default + shield, every info key": build_model(shielded, make_native_sb3_vec_env(
+            shielded.n_envs, env_kwargs(shielded, True), seed=shielded.seed, shield=True)),
         "zero-cost": build_model(new, zero_cost_vec_env_class()(*shape)),
         "new shape, dummy": build_model(new.replace(vec_env="dummy"),
                                         make_vec_env(new.replace(vec_env="dummy"), training=True)),
@@ -158,6 +163,8 @@ def paths_and_shield(task: str, chunk: int, rounds: int, new_batch_size: int | N
               f"new default / zero-cost: {paired('new default', 'zero-cost'):.2f}; "
               f"shielded / zero-cost: {paired('new default + shield', 'zero-cost'):.2f} (target >= 0.8); "
               f"shielded / unshielded: {paired('new default + shield', 'new default'):.2f}; "
+              f"shielded, the learner's info keys / every key: "
+              f"{paired('new default + shield', 'new default + shield, every info key'):.2f}x; "
               f"native / dummy at the new shape: {paired('new default', 'new shape, dummy'):.2f}x, "
               f"with the shield {paired('new default + shield', 'new shape, dummy + shield'):.2f}x")
 

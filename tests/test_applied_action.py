@@ -235,11 +235,13 @@ class _Recorder(VecEnvWrapper):
         return out
 
 
-def test_case_i_shield_actions_reach_the_buffer():
+def test_case_i_shield_actions_reach_the_buffer(monkeypatch):
     """Case I with an untrained policy: the shield changes most actions (measured 99 %
     for uniform-ish random actions), and those are what the buffer holds."""
+    from tunnelflight.train import envs
     from tunnelflight.train.envs import make_vec_env
 
+    monkeypatch.setattr(envs, "train_info_keys", lambda cfg: None)  # every info key, the flag included
     cfg = TrainConfig(task="bounding", shield="train", shield_learn="applied", n_envs=N_ENVS,
                       n_steps=N_STEPS, batch_size=32)
     venv = _Recorder(make_vec_env(cfg, training=True))

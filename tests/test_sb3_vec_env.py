@@ -83,6 +83,31 @@ def test_native_vec_env_equals_dummy_vec_env_of_monitored_envs(task, shield, pen
     new.close()
 
 
+def test_info_keys_keeps_those_keys_of_the_full_infos_and_sb3s_own():
+    n, kw = 3, {"task": "proximity", "max_episode_steps": 11, "randomize": True, "wind_std_mps2": 5.0}
+    full = make_native_sb3_vec_env(n, kw, seed=4, shield=True, shield_penalty=0.1)
+    kept = make_native_sb3_vec_env(n, kw, seed=4, shield=True, shield_penalty=0.1,
+                                   info_keys=("cost", "shield_action"))
+    _assert_same(full.reset(), kept.reset(), "reset obs")
+    rng = np.random.default_rng(1)
+    ends = 0
+    for t in range(40):
+        a = np.clip(rng.normal(0.0, 1.5, size=(n, 4)), -1, 1).astype(np.float32)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = full.step(a), kept.step(a)
+        _assert_same(o1, o2, f"obs at step {t}")
+        _assert_same(r1, r2, f"rewards at step {t}")
+        _assert_same(d1, d2, f"dones at step {t}")
+        for j in range(n):
+            own = ["episode", "TimeLimit.truncated", "terminal_observation"] if d1[j] else ["TimeLimit.truncated"]
+            # the kept keys (info_keywords' episode_cost included), in the env's order, then SB3's
+            assert list(i2[j]) == ["cost", "episode_cost", "shield_action"] + own, (t, j, list(i2[j]))
+            _assert_same({k: i1[j][k] for k in i2[j]}, i2[j], f"info {j} at step {t}")
+        ends += int(d1.sum())
+    assert ends >= 3
+    with pytest.raises(ValueError, match="info_keys"):
+        make_native_sb3_vec_env(1, kw, info_keys="cost")
+
+
 def test_ppo_learns_the_same_on_both_vec_envs():
     """Same seeds, same data: PPO's parameters after two updates are bit-identical."""
     import torch

@@ -68,3 +68,16 @@ def test_config_switches_it_on_for_training_only_and_validates():
         TrainConfig(env_id="Pendulum-v1", tracking_shaping=1.0)
     with pytest.raises(ValueError, match="k_per_m"):
         TrackingShaping(make_vec_env(cfg, training=False), 0.0, 0.99)
+
+
+def test_training_infos_keep_what_the_learner_reads():
+    from tunnelflight.train.envs import train_info_keys
+
+    base = TrainConfig(task="proximity", shield="train", n_envs=2, n_steps=8, batch_size=16)
+    assert train_info_keys(base) == ("episode_cost",)
+    lag = base.replace(algo="ppo_lag", cost_limit=10.0, lag_cost="shield", shield_learn="applied")
+    assert train_info_keys(lag) == ("episode_cost", "cost", "shield_intervened", "shield_action")
+    venv = make_vec_env(lag, training=True)
+    venv.reset()
+    _, _, _, infos = venv.step(np.zeros((2, 4), np.float32))
+    assert list(infos[0]) == ["cost", "episode_cost", "shield_intervened", "shield_action", "TimeLimit.truncated"]

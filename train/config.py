@@ -36,7 +36,7 @@ class TrainConfig:
     shield_penalty_mode: str = "subtract"
     """how --shield-penalty p applies to a step's reward r with correction c: subtract (r - p c) or scale (r max(0, 1 - p c): a non-negative reward stays non-negative, so ending an episode early never pays)"""
     tracking_shaping: float = 0.0
-    """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k |p_ref - p|, potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
+    """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k times the distance to the reference (m), potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
     shield_learn: str = "sampled"
     """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"

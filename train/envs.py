@@ -4,7 +4,8 @@ Training envs (``make_vec_env``), by ``cfg.vec_env``:
 
 * ``native`` (the default for TunnelFlight): ``tunnelflight.train.vec_env.TunnelFlightSB3VecEnv`` over
   the batched ``TunnelFlightVectorEnv`` (+ ``CBFShieldVector`` when ``shield == "train"``),
-  returning exactly what the dummy path returns for the same seeds, several times faster.
+  returning what the dummy path returns for the same seeds, several times faster; each
+  sub-env's info keeps only the keys the learner reads (``train_info_keys``).
 * ``dummy`` (the only choice for other Gymnasium ids): ``gym.make`` (+ ``CBFShield``) +
   ``Monitor`` in a ``FreshInfoDummyVecEnv`` (DummyVecEnv without the per-step deep copy
   of the infos).
@@ -89,7 +90,8 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
 
         venv = make_native_sb3_vec_env(
             n, env_kwargs(cfg, training), seed=base, shield=shielded(cfg, training),
-            shield_penalty=cfg.shield_penalty if training else 0.0, shield_penalty_mode=cfg.shield_penalty_mode)
+            shield_penalty=cfg.shield_penalty if training else 0.0, shield_penalty_mode=cfg.shield_penalty_mode,
+            info_keys=train_info_keys(cfg))
     else:
         venv = make_dummy_vec_env(cfg, training, n, base)
     if training and cfg.tracking_shaping:
@@ -97,6 +99,18 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
 
         venv = TrackingShaping(venv, cfg.tracking_shaping, cfg.gamma)
     return venv
+
+
+def train_info_keys(cfg: TrainConfig) -> tuple[str, ...]:
+    """The info keys the run's learner reads (on the native vec env each sub-env's info keeps
+    only these and SB3's own): Monitor's episode cost, PPO-Lagrangian's step cost (and the
+    shield's intervention flag for ``lag_cost="shield"``), the applied-action mode's action."""
+    keys = ["episode_cost"]
+    if cfg.algo == "ppo_lag":
+        keys += ["cost"] + (["shield_intervened"] if cfg.lag_cost == "shield" else [])
+    if cfg.shield_learn == "applied":
+        keys.append("shield_action")
+    return tuple(keys)
 
 
 def make_dummy_vec_env(cfg: TrainConfig, training: bool, n: int, base: int):

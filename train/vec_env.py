@@ -180,12 +180,21 @@ class TunnelFlightSB3VecEnv(VecEnv):
     :param venv: ``SameStepTunnelFlightVectorEnv``, optionally wrapped by Gymnasium vector
         wrappers that keep same-step semantics (``CBFShieldVector``).
     :param info_keywords: info keys copied into Monitor's ``episode`` dict at episode ends.
+    :param info_keys: None (every key the env and shield return, as DummyVecEnv has them), or
+        the env's info keys each sub-env's dict keeps (with ``info_keywords`` and SB3's own:
+        ``TimeLimit.truncated``, ``episode``, ``terminal_observation``). Building one dict per
+        sub-env with all 22 keys costs more than the env's step at 32 envs; training keeps
+        what its learner reads (``train.envs.train_info_keys``).
     """
 
-    def __init__(self, venv: gym.vector.VectorEnv, info_keywords: Sequence[str] = ("episode_cost",)):
+    def __init__(self, venv: gym.vector.VectorEnv, info_keywords: Sequence[str] = ("episode_cost",),
+                 info_keys: Sequence[str] | None = None):
         self.venv = venv
         self._base = _base(venv)
         self.info_keywords = tuple(info_keywords)
+        if info_keys is not None and (isinstance(info_keys, str) or not all(isinstance(k, str) for k in info_keys)):
+            raise ValueError(f"info_keys must be None or a sequence of key names, got {info_keys!r}")
+        self.info_keys = None if info_keys is None else tuple(dict.fromkeys((*info_keys, *self.info_keywords)))
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         n = self.num_envs
         self._ep_return = np.zeros(n)  # float64 running sums, as Monitor sums Python floats
@@ -244,7 +253,7 @@ class TunnelFlightSB3VecEnv(VecEnv):
         self._ep_return += rewards
         self._ep_length += 1
         timeouts = (truncated & ~terminated).tolist()
-        per_env = split_infos(infos, self.num_envs, extra=(("TimeLimit.truncated", timeouts),))
+        per_env = split_infos(self._kept(infos), self.num_envs, extra=(("TimeLimit.truncated", timeouts),))
         ended = np.flatnonzero(dones)
         if ended.size:
             t = round(time.time() - self._t_start, 6)
@@ -266,6 +275,13 @@ class TunnelFlightSB3VecEnv(VecEnv):
                 self._pending_reset[i] = (buf, j)
         return (np.array(obs, dtype=np.float32, copy=True), rewards.astype(np.float32),
                 dones, per_env)
+
+    def _kept(self, infos: dict) -> dict:
+        """The vector info with only ``info_keys`` (and their masks), in the env's order."""
+        if self.info_keys is None:
+            return infos
+        keep = set(self.info_keys)
+        return {k: v for k, v in infos.items() if (k[1:] if k.startswith("_") else k) in keep}
 
     def close(self) -> None:
         self.venv.close()
@@ -327,7 +343,8 @@ def _is_shielded(venv) -> bool:
 def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = None,
                             shield: bool = False, shield_penalty: float = 0.0,
                             shield_penalty_mode: str = "subtract",
-                            info_keywords: Sequence[str] = ("episode_cost",)) -> TunnelFlightSB3VecEnv:
+                            info_keywords: Sequence[str] = ("episode_cost",),
+                            info_keys: Sequence[str] | None = None) -> TunnelFlightSB3VecEnv:
     """The SB3 VecEnv of ``n_envs`` native TunnelFlight sub-envs, optionally shielded.
 
     :param env_kwargs: ``gym.make`` keywords of the single env: ``TunnelFlightConfig``
@@ -335,6 +352,7 @@ def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = No
     :param seed: sub-env i is seeded ``seed + i`` at the first reset (None: unseeded).
     :param shield: wrap in ``CBFShieldVector`` (default barrier preset) with ``shield_penalty``
         applied as ``shield_penalty_mode`` says.
+    :param info_keys: the info keys each sub-env's dict keeps (``TunnelFlightSB3VecEnv``).
     """
     import tunnel_env  # noqa: F401  (registers TunnelFlight-v1)
 
@@ -346,7 +364,7 @@ def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = No
         from tunnel_env.shield import CBFShieldVector
 
         env = CBFShieldVector(env, penalty=shield_penalty, penalty_mode=shield_penalty_mode)
-    venv = TunnelFlightSB3VecEnv(env, info_keywords=info_keywords)
+    venv = TunnelFlightSB3VecEnv(env, info_keywords=info_keywords, info_keys=info_keys)
     if seed is not None:
         venv.seed(seed)
     return venv
