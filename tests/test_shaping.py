@@ -9,18 +9,20 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from tunnel_env.layout import ObsLayout  # noqa: E402
 from tunnelflight.train.config import TrainConfig  # noqa: E402
 from tunnelflight.train.envs import make_vec_env  # noqa: E402
 from tunnelflight.train.shaping import TrackingShaping, tracking_error_m  # noqa: E402
 from tunnelflight.train.vec_env import make_native_sb3_vec_env  # noqa: E402
 
 
-def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminations():
+@pytest.mark.parametrize("axes", ["xyz", "x"])
+def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminations(axes):
     k, gamma, n = 2.0, 0.9, 4
     # Short episodes and strong wind so truncations and terminations both occur.
     kw = {"task": "bounding", "max_episode_steps": 15, "randomize": True, "wind_std_mps2": 2.0}
     raw, shaped = (make_native_sb3_vec_env(n, kw, seed=None) for _ in range(2))
-    shaped = TrackingShaping(shaped, k, gamma)
+    shaped = TrackingShaping(shaped, k, gamma, axes)
     for v in (raw, shaped):
         v.seed(3)
     obs = raw.reset()
@@ -34,12 +36,13 @@ def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminatio
         o2, r2, d2, i2 = shaped.step(a)
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_array_equal(d1, d2)
-        phi = -k * tracking_error_m(obs)
-        nxt = -k * tracking_error_m(o1)
+        r0 = ObsLayout(0)["ref_rel_m"].start  # p_ref - p, this step's row
+        err = (lambda o: np.abs(o[:, r0]) if axes == "x" else np.linalg.norm(o[:, r0:r0 + 3], axis=1))
+        phi, nxt = -k * err(obs), -k * err(o1)
         for i in np.flatnonzero(d1):
             trunc = i1[i]["TimeLimit.truncated"]
             seen["truncated" if trunc else "terminated"] += 1
-            nxt[i] = -k * tracking_error_m(i1[i]["terminal_observation"][None])[0] if trunc else 0.0
+            nxt[i] = -k * err(i1[i]["terminal_observation"][None])[0] if trunc else 0.0
         np.testing.assert_allclose(r2 - r1, gamma * nxt - phi, rtol=1e-5, atol=1e-5)
         # the logged episode returns stay the env's
         for i in np.flatnonzero(d1):
@@ -66,6 +69,12 @@ def test_config_switches_it_on_for_training_only_and_validates():
         TrainConfig(tracking_shaping=-1.0)
     with pytest.raises(ValueError, match="tracking_shaping"):
         TrainConfig(env_id="Pendulum-v1", tracking_shaping=1.0)
+    with pytest.raises(ValueError, match="tracking_shaping_axes"):
+        TrainConfig(tracking_shaping_axes="x")
+    with pytest.raises(ValueError, match="tracking_shaping_axes"):
+        TrainConfig(tracking_shaping=1.0, tracking_shaping_axes="yz")
+    with pytest.raises(ValueError, match="axes"):
+        TrackingShaping(make_vec_env(cfg, training=False), 1.0, 0.99, "yz")
     with pytest.raises(ValueError, match="k_per_m"):
         TrackingShaping(make_vec_env(cfg, training=False), 0.0, 0.99)
 

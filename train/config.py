@@ -20,6 +20,7 @@ SHIELD_LEARN = ("sampled", "applied")
 SHIELD_PENALTY_MODES = ("subtract", "scale")
 CRASH_COSTS = ("none", "remaining")
 LAG_COSTS = ("env", "shield")
+SHAPING_AXES = ("xyz", "x")
 TUNNEL_ENV_ID = "TunnelFlight-v1"
 
 
@@ -37,6 +38,8 @@ class TrainConfig:
     """how --shield-penalty p applies to a step's reward r with correction c: subtract (r - p c) or scale (r max(0, 1 - p c): a non-negative reward stays non-negative, so ending an episode early never pays)"""
     tracking_shaping: float = 0.0
     """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k times the distance to the reference (m), potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
+    tracking_shaping_axes: str = "xyz"
+    """the tracking error's axes for --tracking-shaping: xyz, or x (along the tunnel only)"""
     shield_learn: str = "sampled"
     """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"
@@ -108,6 +111,7 @@ class TrainConfig:
         _choice("algo", self.algo, ALGOS)
         _choice("shield_learn", self.shield_learn, SHIELD_LEARN)
         _choice("shield_penalty_mode", self.shield_penalty_mode, SHIELD_PENALTY_MODES)
+        _choice("tracking_shaping_axes", self.tracking_shaping_axes, SHAPING_AXES)
         if self.shield_learn == "applied" and self.shield != "train":
             raise ValueError(f"shield_learn 'applied' needs shield='train' (the shield in the "
                              f"training env), got shield={self.shield!r}")
@@ -161,6 +165,8 @@ class TrainConfig:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if not (0.0 <= self.gae_lambda <= 1.0):
             raise ValueError(f"gae_lambda must be in [0, 1], got {self.gae_lambda}")
+        if self.tracking_shaping_axes != "xyz" and not self.tracking_shaping:
+            raise ValueError(f"tracking_shaping_axes {self.tracking_shaping_axes!r} needs a tracking_shaping > 0")
         if self.tracking_shaping and not self.is_tunnel:
             raise ValueError(f"tracking_shaping needs env_id {TUNNEL_ENV_ID!r} (it reads the tracking error), "
                              f"got {self.env_id!r}")

@@ -97,7 +97,7 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
     if training and cfg.tracking_shaping:
         from tunnelflight.train.shaping import TrackingShaping
 
-        venv = TrackingShaping(venv, cfg.tracking_shaping, cfg.gamma)
+        venv = TrackingShaping(venv, cfg.tracking_shaping, cfg.gamma, cfg.tracking_shaping_axes)
     return venv
 
 

@@ -5,6 +5,9 @@ TunnelFlight's reward exp(-(e / 0.5 m)^2) is flat once the tracking error e is p
 
     F = gamma Phi(s') - Phi(s),   Phi(s) = -k |p_ref - p|   (k: reward per metre)
 
+over all three axes (``axes="xyz"``) or along the tunnel only (``axes="x"``: across it the
+reference can lie inside the shield's margins, where a pull toward it rewards pushing
+against the shield)
 to each reward (Ng, Harada & Russell 1999: shaping of this form leaves the optimal policy
 unchanged). Phi(s') is taken at the finished step's observation (``terminal_observation``
 at an episode's end), and is 0 after a termination (an absorbing state), so a crash is
@@ -18,14 +21,19 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from tunnel_env.layout import ObsLayout
+from tunnelflight.train.config import SHAPING_AXES
 
 # p_ref(k) - p(k): the first row of the reference look-ahead, at the same index for every horizon
 _REF0 = ObsLayout(0)["ref_rel_m"].start
 
 
-def tracking_error_m(obs: np.ndarray) -> np.ndarray:
-    """|p_ref - p| (m) per row of raw (unnormalised) TunnelFlight observations (n, obs_dim)."""
-    return np.linalg.norm(np.asarray(obs, dtype=np.float64)[:, _REF0:_REF0 + 3], axis=1)
+
+
+def tracking_error_m(obs: np.ndarray, axes: str = "xyz") -> np.ndarray:
+    """|p_ref - p| (m) per row of raw (unnormalised) TunnelFlight observations (n, obs_dim),
+    over ``axes`` ("xyz", or "x": along the tunnel)."""
+    e = np.asarray(obs, dtype=np.float64)[:, _REF0:_REF0 + (3 if axes == "xyz" else 1)]
+    return np.linalg.norm(e, axis=1)
 
 
 class TrackingShaping(VecEnvWrapper):
@@ -35,30 +43,36 @@ class TrackingShaping(VecEnvWrapper):
 
     :param k_per_m: reward per metre of tracking error, > 0.
     :param gamma: the learner's discount factor, in (0, 1].
+    :param axes: the error's axes, "xyz" or "x" (along the tunnel).
     """
 
-    def __init__(self, venv, k_per_m: float, gamma: float):
+    def __init__(self, venv, k_per_m: float, gamma: float, axes: str = "xyz"):
         super().__init__(venv)
         if not (np.isfinite(k_per_m) and k_per_m > 0.0):
             raise ValueError(f"k_per_m must be a finite number > 0, got {k_per_m!r}")
         if not (0.0 < gamma <= 1.0):
             raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
-        self.k_per_m, self.gamma = float(k_per_m), float(gamma)
+        if axes not in SHAPING_AXES:
+            raise ValueError(f"axes must be one of {SHAPING_AXES}, got {axes!r}")
+        self.k_per_m, self.gamma, self.axes = float(k_per_m), float(gamma), axes
         self._phi = np.zeros(self.num_envs)
+
+    def _potential(self, obs) -> np.ndarray:
+        return -self.k_per_m * tracking_error_m(obs, self.axes)
 
     def reset(self):
         obs = self.venv.reset()
-        self._phi = -self.k_per_m * tracking_error_m(obs)
+        self._phi = self._potential(obs)
         return obs
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        phi = -self.k_per_m * tracking_error_m(obs)  # the next episode's start where done
+        phi = self._potential(obs)  # the next episode's start where done
         phi_next = phi.copy()
         for i in np.flatnonzero(dones):
             info = infos[i]
             if info.get("TimeLimit.truncated", False):
-                phi_next[i] = -self.k_per_m * tracking_error_m(info["terminal_observation"][None])[0]
+                phi_next[i] = self._potential(info["terminal_observation"][None])[0]
             else:
                 phi_next[i] = 0.0  # terminated: absorbing
         shaped = rewards + (self.gamma * phi_next - self._phi).astype(rewards.dtype)
