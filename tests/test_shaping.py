@@ -16,6 +16,11 @@ from tunnelflight.train.shaping import TrackingShaping, tracking_error_m  # noqa
 from tunnelflight.train.vec_env import make_native_sb3_vec_env  # noqa: E402
 
 
+def _error(obs, axes):
+    r0 = ObsLayout(0)["ref_rel_m"].start  # p_ref - p, this step's row
+    return np.abs(obs[:, r0]) if axes == "x" else np.linalg.norm(obs[:, r0:r0 + 3], axis=1)
+
+
 @pytest.mark.parametrize("axes", ["xyz", "x"])
 def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminations(axes):
     k, gamma, n = 2.0, 0.9, 4
@@ -36,13 +41,11 @@ def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminatio
         o2, r2, d2, i2 = shaped.step(a)
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_array_equal(d1, d2)
-        r0 = ObsLayout(0)["ref_rel_m"].start  # p_ref - p, this step's row
-        err = (lambda o: np.abs(o[:, r0]) if axes == "x" else np.linalg.norm(o[:, r0:r0 + 3], axis=1))
-        phi, nxt = -k * err(obs), -k * err(o1)
+        phi, nxt = -k * _error(obs, axes), -k * _error(o1, axes)
         for i in np.flatnonzero(d1):
             trunc = i1[i]["TimeLimit.truncated"]
             seen["truncated" if trunc else "terminated"] += 1
-            nxt[i] = -k * err(i1[i]["terminal_observation"][None])[0] if trunc else 0.0
+            nxt[i] = -k * _error(i1[i]["terminal_observation"][None], axes)[0] if trunc else 0.0
         np.testing.assert_allclose(r2 - r1, gamma * nxt - phi, rtol=1e-5, atol=1e-5)
         # the logged episode returns stay the env's
         for i in np.flatnonzero(d1):
