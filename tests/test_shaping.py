@@ -17,11 +17,14 @@ from tunnelflight.train.vec_env import make_native_sb3_vec_env  # noqa: E402
 
 
 def _error(obs, axes):
-    r0 = ObsLayout(0)["ref_rel_m"].start  # p_ref - p, this step's row
+    lay = ObsLayout(0)
+    r0, yaw = lay["ref_rel_m"].start, lay["euler_rad"].start + 2  # p_ref - p at this step; yaw
+    if axes == "x_yaw":
+        return np.abs(obs[:, r0]) + np.abs(obs[:, yaw])
     return np.abs(obs[:, r0]) if axes == "x" else np.linalg.norm(obs[:, r0:r0 + 3], axis=1)
 
 
-@pytest.mark.parametrize("axes", ["xyz", "x"])
+@pytest.mark.parametrize("axes", ["xyz", "x", "x_yaw"])
 def test_shaped_reward_is_the_potential_difference_at_truncations_and_terminations(axes):
     k, gamma, n = 2.0, 0.9, 4
     # Short episodes and strong wind so truncations and terminations both occur.

@@ -20,7 +20,7 @@ SHIELD_LEARN = ("sampled", "applied")
 SHIELD_PENALTY_MODES = ("subtract", "scale")
 CRASH_COSTS = ("none", "remaining")
 LAG_COSTS = ("env", "shield")
-SHAPING_AXES = ("xyz", "x")
+SHAPING_AXES = ("xyz", "x", "x_yaw")
 TUNNEL_ENV_ID = "TunnelFlight-v1"
 
 
@@ -39,7 +39,7 @@ class TrainConfig:
     tracking_shaping: float = 0.0
     """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k times the distance to the reference (m), potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
     tracking_shaping_axes: str = "xyz"
-    """the tracking error's axes for --tracking-shaping: xyz, or x (along the tunnel only)"""
+    """the tracking error's axes for --tracking-shaping: xyz, x (along the tunnel only) or x_yaw (along the tunnel, plus the yaw angle's magnitude in rad)"""
     shield_learn: str = "sampled"
     """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"

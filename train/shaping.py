@@ -7,7 +7,8 @@ TunnelFlight's reward exp(-(e / 0.5 m)^2) is flat once the tracking error e is p
 
 over all three axes (``axes="xyz"``) or along the tunnel only (``axes="x"``: across it the
 reference can lie inside the shield's margins, where a pull toward it rewards pushing
-against the shield)
+against the shield); ``axes="x_yaw"`` adds |yaw| (rad, at k per rad) to the along-tunnel
+error (the reward ignores the yaw, which the shield holds near 0)
 to each reward (Ng, Harada & Russell 1999: shaping of this form leaves the optimal policy
 unchanged). Phi(s') is taken at the finished step's observation (``terminal_observation``
 at an episode's end), and is 0 after a termination (an absorbing state), so a crash is
@@ -25,6 +26,7 @@ from tunnelflight.train.config import SHAPING_AXES
 
 # p_ref(k) - p(k): the first row of the reference look-ahead, at the same index for every horizon
 _REF0 = ObsLayout(0)["ref_rel_m"].start
+_YAW = ObsLayout(0)["euler_rad"].start + 2
 
 
 
@@ -36,6 +38,14 @@ def tracking_error_m(obs: np.ndarray, axes: str = "xyz") -> np.ndarray:
     return np.linalg.norm(e, axis=1)
 
 
+def potential(obs: np.ndarray, k: float, axes: str) -> np.ndarray:
+    """Phi (reward units) per row of raw observations: -k times the error over ``axes``."""
+    if axes == "x_yaw":
+        o = np.asarray(obs, dtype=np.float64)
+        return -k * (np.abs(o[:, _REF0]) + np.abs(o[:, _YAW]))
+    return -k * tracking_error_m(obs, axes)
+
+
 class TrackingShaping(VecEnvWrapper):
     """Adds gamma Phi(s') - Phi(s) with Phi = -k |p_ref - p| to every reward (module docstring).
 
@@ -43,7 +53,7 @@ class TrackingShaping(VecEnvWrapper):
 
     :param k_per_m: reward per metre of tracking error, > 0.
     :param gamma: the learner's discount factor, in (0, 1].
-    :param axes: the error's axes, "xyz" or "x" (along the tunnel).
+    :param axes: the error's axes: "xyz", "x" (along the tunnel) or "x_yaw" (and |yaw|).
     """
 
     def __init__(self, venv, k_per_m: float, gamma: float, axes: str = "xyz"):
@@ -58,7 +68,7 @@ class TrackingShaping(VecEnvWrapper):
         self._phi = np.zeros(self.num_envs)
 
     def _potential(self, obs) -> np.ndarray:
-        return -self.k_per_m * tracking_error_m(obs, self.axes)
+        return potential(obs, self.k_per_m, self.axes)
 
     def reset(self):
         obs = self.venv.reset()
