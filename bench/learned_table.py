@@ -2,7 +2,7 @@
 aggregated by ``python -m eval.aggregate`` (IQM and 95 % stratified-bootstrap CI over
 training seeds x evaluation seeds), and one table of them.
 
-    python bench/learned_table.py [--runs runs/v2] [--seeds 20] [--out results/learned]
+    python bench/learned_table.py [--runs runs/v2 [runs/v4 ...]] [--seeds 20] [--out results/learned]
     python bench/learned_table.py --table-only      # rebuild the table from the CSVs
 
 Rows per task (sweep folders under --runs, from the commands of docs/training.md):
@@ -67,14 +67,21 @@ def _slug(label: str, task: str) -> str:
     return f"{task}_" + label.replace("+", "_plus_").replace(", ", "_").replace(" ", "_").replace("(", "").replace(")", "")
 
 
-def run_rows(runs: Path, out: Path, seeds: int, workers: int | None, only: list[str] | None) -> None:
+def _sweep(runs: list[Path], task: str, suffix: str) -> Path | None:
+    """The first of the ``runs`` folders holding the row's sweep."""
+    return next((r / f"{task}_{suffix}" for r in runs if (r / f"{task}_{suffix}").is_dir()), None)
+
+
+def run_rows(runs: list[Path], out: Path, seeds: int, workers: int | None, only: list[str] | None) -> None:
     for task in TASKS:
         for label, suffix, shield in ROWS:
             if only and _slug(label, task) not in only:
                 continue
-            sweep = runs / f"{task}_{suffix}"
-            if not sweep.is_dir():
-                print(f"skipped {label} ({task}): no {sweep}", file=sys.stderr)
+            sweep = _sweep(runs, task, suffix)
+            if sweep is None:
+                if not only:
+                    print(f"skipped {label} ({task}): no {task}_{suffix} under {', '.join(map(str, runs))}",
+                          file=sys.stderr)
                 continue
             cmd = [sys.executable, "-m", "tunnelflight.eval.aggregate", str(sweep), "--label", label,
                    "--seeds", str(seeds), "--out", str(out / _slug(label, task))]
@@ -130,10 +137,11 @@ def table(out: Path) -> str:
     return "\n".join(lines)
 
 
-def _curves(runs: Path, task: str, suffix: str) -> tuple[np.ndarray, np.ndarray] | None:
+def _curves(runs: list[Path], task: str, suffix: str) -> tuple[np.ndarray, np.ndarray] | None:
     """(steps, returns (seeds x evaluations)) of a sweep's periodic evaluations."""
+    sweep = _sweep(runs, task, suffix)
     per_seed = []
-    for seed_dir in sorted(runs.glob(f"{task}_{suffix}/seed_*")):
+    for seed_dir in sorted(sweep.glob("seed_*")) if sweep else []:
         f = seed_dir / "evaluations.json"
         if f.is_file():
             per_seed.append([(e["num_timesteps"], e["mean_return"]) for e in json.loads(f.read_text())])
@@ -144,13 +152,19 @@ def _curves(runs: Path, task: str, suffix: str) -> tuple[np.ndarray, np.ndarray]
     return steps, np.array([[r for _, r in p[:n]] for p in per_seed])
 
 
-def figure(runs: Path, out: Path) -> Path:
+def _short(label: str) -> str:
+    """A row's label without the shared "ppo_shield (sampled, ...)" wrapper, for the figure."""
+    prefix = "ppo_shield (sampled, "
+    return label[len(prefix):-1] if label.startswith(prefix) else label
+
+
+def figure(runs: list[Path], out: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    fig, axes = plt.subplots(2, 3, figsize=(16, 9), gridspec_kw={"width_ratios": [1.4, 1, 1]})
     for row, (task, case) in enumerate(TASKS.items()):
         te = "tracking_error_projected_rms_m" if case == "case1" else "tracking_error_rms_m"
         labels, te_cells, iv_cells = [], [], []
@@ -158,20 +172,20 @@ def figure(runs: Path, out: Path) -> Path:
             curves = None if shield else _curves(runs, task, suffix)
             if curves is not None:
                 steps, ret = curves
-                line, = axes[row, 0].plot(steps / 1e3, np.median(ret, axis=0), label=label)
+                line, = axes[row, 0].plot(steps / 1e3, np.median(ret, axis=0), label=_short(label))
                 axes[row, 0].fill_between(steps / 1e3, ret.min(axis=0), ret.max(axis=0), color=line.get_color(),
                                           alpha=0.15)
             agg_file = out / _slug(label, task) / "learned_aggregate.csv"
             if agg_file.is_file():
                 with open(agg_file) as f:
                     agg = {r["field"]: r for r in csv.DictReader(f)}
-                labels.append(label)
+                labels.append(_short(label))
                 te_cells.append([float(agg[te][k]) for k in ("iqm", "ci95_low", "ci95_high")])
                 iv = agg.get("intervention_rate")
                 iv_cells.append([float(iv[k]) for k in ("iqm", "ci95_low", "ci95_high")] if iv else [np.nan] * 3)
         axes[row, 0].set(title=f"{task}: evaluations while training",
                          xlabel="env steps (k)", ylabel="return (3 episodes)")
-        axes[row, 0].legend(fontsize=7)
+        axes[row, 0].legend(fontsize=6, loc="lower right")
         y = np.arange(len(labels))
         for col, cells, name in ((1, te_cells, "T_e projected (m)" if case == "case1" else "T_e (m)"),
                                  (2, iv_cells, "shield intervention rate")):
@@ -182,6 +196,7 @@ def figure(runs: Path, out: Path) -> Path:
             axes[row, col].set(title=f"{task}: IQM, 95 % CI", xlabel=name)
             if col == 2:
                 axes[row, col].set_xlim(-0.02, 1.02)
+                axes[row, col].axvline(0.2, color="grey", ls="--", lw=0.8)  # the learned rows' goal: below 20 %
             if col == 1 and case == "case3":
                 axes[row, col].set_xscale("log")
     fig.tight_layout()
@@ -193,7 +208,8 @@ def figure(runs: Path, out: Path) -> Path:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=Path, default=Path("runs/v2"))
+    ap.add_argument("--runs", type=Path, nargs="+", default=[Path("runs/v2")],
+                    help="folders holding the sweeps (a row's sweep: the first that has it)")
     ap.add_argument("--out", type=Path, default=Path("results/learned"))
     ap.add_argument("--seeds", type=int, default=20, help="evaluation seeds per training seed")
     ap.add_argument("--workers", type=int, default=None)
