@@ -1,19 +1,21 @@
 """Potential-based reward shaping on the tracking error, for training only.
 
 TunnelFlight's reward exp(-(e / 0.5 m)^2) is flat once the tracking error e is past about
-1.5 m: a policy that has drifted along the tunnel gets no signal back. The wrapper adds
+1.5 m, and behind the shield with a scaled penalty it is 0 on every corrected step: a
+policy that has fallen behind along the tunnel gets no signal back. The wrapper adds
 
-    F = gamma Phi(s') - Phi(s),   Phi(s) = -k |p_ref - p|   (k: reward per metre)
+    F = gamma Phi(s') - Phi(s),   Phi(s) = -k e(s)   (k: reward per metre)
 
-over all three axes (``axes="xyz"``) or along the tunnel only (``axes="x"``: across it the
-reference can lie inside the shield's margins, where a pull toward it rewards pushing
-against the shield); ``axes="x_yaw"`` adds |yaw| (rad, at k per rad) to the along-tunnel
-error (the reward ignores the yaw, which the shield holds near 0)
 to each reward (Ng, Harada & Russell 1999: shaping of this form leaves the optimal policy
-unchanged). Phi(s') is taken at the finished step's observation (``terminal_observation``
-at an episode's end), and is 0 after a termination (an absorbing state), so a crash is
-neither cheaper nor dearer than without shaping. Monitor's episode returns (the logged
-learning curves) are the env's, unshaped: the adapter counts them below this wrapper.
+unchanged), e the distance to the reference over all three axes (``axes="xyz"``) or along
+the tunnel only (``axes="x"``: across it the reference can lie inside the shield's
+margins, where a pull toward it rewards pushing against the shield), or the along-tunnel
+error plus |yaw| (``axes="x_yaw"``, k per rad: the reward ignores the yaw, which the
+shield keeps within its limits). Phi(s') is taken at the finished step's observation
+(``terminal_observation`` at an episode's end), and is 0 after a termination (an
+absorbing state), so a crash is neither cheaper nor dearer than without shaping.
+Monitor's episode returns (the logged learning curves) are the env's, unshaped: the
+adapter counts them below this wrapper.
 """
 
 from __future__ import annotations
@@ -27,8 +29,6 @@ from tunnelflight.train.config import SHAPING_AXES
 # p_ref(k) - p(k): the first row of the reference look-ahead, at the same index for every horizon
 _REF0 = ObsLayout(0)["ref_rel_m"].start
 _YAW = ObsLayout(0)["euler_rad"].start + 2
-
-
 
 
 def tracking_error_m(obs: np.ndarray, axes: str = "xyz") -> np.ndarray:
@@ -47,7 +47,7 @@ def potential(obs: np.ndarray, k: float, axes: str) -> np.ndarray:
 
 
 class TrackingShaping(VecEnvWrapper):
-    """Adds gamma Phi(s') - Phi(s) with Phi = -k |p_ref - p| to every reward (module docstring).
+    """Adds gamma Phi(s') - Phi(s) with Phi = -k e to every reward (module docstring).
 
     Wrap the raw VecEnv (below VecNormalize: Phi reads unnormalised observations).
 

@@ -182,9 +182,9 @@ class TunnelFlightSB3VecEnv(VecEnv):
     :param info_keywords: info keys copied into Monitor's ``episode`` dict at episode ends.
     :param info_keys: None (every key the env and shield return, as DummyVecEnv has them), or
         the env's info keys each sub-env's dict keeps (with ``info_keywords`` and SB3's own:
-        ``TimeLimit.truncated``, ``episode``, ``terminal_observation``). Building one dict per
-        sub-env with all 22 keys costs more than the env's step at 32 envs; training keeps
-        what its learner reads (``train.envs.train_info_keys``).
+        ``TimeLimit.truncated``, ``episode``, ``terminal_observation``). Training keeps what its
+        learner reads (``train.envs.train_info_keys``): PPO behind the shield ran 1.03x
+        faster than with all 22 keys (``bench/train_throughput.py``).
     """
 
     def __init__(self, venv: gym.vector.VectorEnv, info_keywords: Sequence[str] = ("episode_cost",),
