@@ -18,7 +18,8 @@ penalty 5 and 0.1) and ``bounding_shield_scale5``, ``proximity_shield_scale20`` 
 shield with its settled tail), and under ``--runs runs/v6`` ``proximity_shield_scale100_shape1``, ``proximity_shield_scale100_shapex1`` and
 ``proximity_shield_scale100_shapexyaw1`` (penalty 100 with ``--tracking-shaping 1``, the
 second with ``--tracking-shaping-axes x``, the third with ``x_yaw``) and
-``proximity_shield_scale200_shapexyaw1`` (the third at penalty 200). Each row's CSVs
+``proximity_shield_scale200_shapexyaw1`` and ``proximity_shield_scale400_shapexyaw1`` (the third
+at penalty 200 and 400). Each row's CSVs
 go to ``--out/<label>/``; the table to ``--out/table.md``, printed too; the figure
 ``--out/learned_rows.png`` (learning curves per row, median and range over the training
 seeds; the aggregate's T_e and intervention rate with their CIs).
@@ -56,6 +57,8 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
     ("ppo_shield (sampled, scaled penalty 100, along-tunnel + yaw shaping 1)", "shield_scale100_shapexyaw1",
      False),  # Case III, runs/v6
     ("ppo_shield (sampled, scaled penalty 200, along-tunnel + yaw shaping 1)", "shield_scale200_shapexyaw1",
+     False),  # Case III, runs/v6
+    ("ppo_shield (sampled, scaled penalty 400, along-tunnel + yaw shaping 1)", "shield_scale400_shapexyaw1",
      False),  # Case III, runs/v6
 )
 TASKS = {"bounding": "case1", "proximity": "case3"}
