@@ -5,21 +5,9 @@ training seeds x evaluation seeds), and one table of them.
     python bench/learned_table.py [--runs runs/v2 [runs/v4 ...]] [--seeds 20] [--out results/learned]
     python bench/learned_table.py --table-only      # rebuild the table from the CSVs
 
-Rows per task (sweep folders under --runs, from the commands of docs/training.md):
-``{task}_ppo`` without and with the shield at deployment, ``{task}_shield_sampled`` and
-``{task}_shield_applied`` (trained behind the shield, learning from the sampled or the
-applied action), ``{task}_ppo_lag_crash`` (PPO-Lagrangian, crash cost) and
-``bounding_shield_penalty5`` and ``proximity_shield_penalty0_1`` (behind the shield with shield
-penalty 5 and 0.1) and ``bounding_shield_scale5``, ``proximity_shield_scale20`` and ``proximity_shield_scale50``
-(penalty 5, 20 and 50, ``--shield-penalty-mode scale``), and under ``--runs runs/v4``
-``proximity_shield_scale50_2m`` (penalty 50, 2M steps), ``bounding_shield_scale5_v4`` and
-``bounding_shield_scale20_v4`` (penalty 5 and 20, behind the shield after its Case I change), and under
-``--runs runs/v5`` ``proximity_shield_scale100`` and ``proximity_shield_scale200`` (penalty 100 and 200, behind the
-shield with its settled tail), and under ``--runs runs/v6`` ``proximity_shield_scale100_shape1``, ``proximity_shield_scale100_shapex1`` and
-``proximity_shield_scale100_shapexyaw1`` (penalty 100 with ``--tracking-shaping 1``, the
-second with ``--tracking-shaping-axes x``, the third with ``x_yaw``) and
-``proximity_shield_scale200_shapexyaw1`` and ``proximity_shield_scale400_shapexyaw1`` (the third
-at penalty 200 and 400). Each row's CSVs
+Rows per task: ``ROWS`` below (label, sweep folder suffix, shield at deployment); a row's
+sweep is the folder ``{task}_{suffix}`` in the first ``--runs`` folder that has it (the
+sweeps' commands are in docs/training.md and docs/results.md). Each row's CSVs
 go to ``--out/<label>/``; the table to ``--out/table.md``, printed too; the figure
 ``--out/learned_rows.png`` (learning curves per row, median and range over the training
 seeds; the aggregate's T_e and intervention rate with their CIs).

@@ -14,32 +14,13 @@ backup steps per row) it says where a row's time goes.
 import argparse
 import time
 
-import gymnasium as gym
 import numpy as np
 from numba import njit
 
-import tunnel_env  # noqa: F401
 import tunnel_env.safety.certificate as C
-from tunnel_env.shield import CBFShieldVector
+from bench.shield_settle import recorded_states
 
 KINDS = ("pack", "wall margin", "vertical margin", "sphere margin", "candidate period")
-
-
-def record(task: str, n: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray, CBFShieldVector]:
-    """(observations, actions, yaw references) of steps 10-39 of n shielded envs."""
-    env = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=n, vectorization_mode="vector_entry_point",
-                                       task=task, wind_std_mps2=50.0))
-    rng = np.random.default_rng(0)
-    obs, _ = env.reset(seed=0)
-    rows_o, rows_a, rows_y = [], [], []
-    for step in range(40):
-        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
-        if step >= 10:
-            rows_o.append(np.array(obs, dtype=np.float64))
-            rows_a.append(a.astype(np.float64))
-            rows_y.append(env._yaw_ref.copy())  # what the wrapper passes the kernel this step
-        obs, *_ = env.step(a)
-    return np.concatenate(rows_o), np.concatenate(rows_a), np.concatenate(rows_y), env
 
 
 @njit
@@ -77,8 +58,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("task", nargs="?", default="proximity", choices=("proximity", "bounding"))
     args = ap.parse_args()
-    obs, act, yaw, env = record(args.task)
-    n, oi, mv = obs.shape[0], env.core.obs_index, env.core.model
+    core, obs, act, yaw = recorded_states(args.task, "uniform", n=64, steps=40, tracked_yaw=True)
+    n, oi, mv = obs.shape[0], core.obs_index, core.model
     out, hit, cert, corr = np.empty((n, 4)), np.empty(n, np.bool_), np.empty(n, np.bool_), np.empty(n)
     for kind in range(len(KINDS)):
         run_kind(obs, act, yaw, oi, mv, kind)  # compile

@@ -39,7 +39,11 @@ def _margins(obs, cmds, yaw_ref, oi, mv, col, out):
                          else C._margin_xy(ux, uy, uz, st, mv, cs, buf))
 
 
-def _states(task: str, kind: str, n: int = 1024, steps: int = 30):
+def recorded_states(task: str, kind: str, n: int = 1024, steps: int = 30, tracked_yaw: bool = False):
+    """(the shield's filter, observations, actions, yaw references) of steps 10..steps-1 of
+    n shielded envs, wind at its bound, under uniform random actions or the zero command
+    (``kind``). The yaw references: at rest at the present yaw, or (``tracked_yaw``) the
+    ones the wrapper tracked and passed to the kernel at that step."""
     env = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=n, vectorization_mode="vector_entry_point",
                                        task=task, wind_std_mps2=50.0))
     rng = np.random.default_rng(0)
@@ -48,14 +52,15 @@ def _states(task: str, kind: str, n: int = 1024, steps: int = 30):
     for s in range(steps):
         a = (rng.uniform(-1, 1, (n, 4)) if kind == "uniform" else np.zeros((n, 4))).astype(np.float32)
         if s >= 10:
-            rows.append((np.array(obs, dtype=np.float64), a.astype(np.float64), env.core.reset_yaw_ref(obs)))
+            yaw = env._yaw_ref.copy() if tracked_yaw else env.core.reset_yaw_ref(obs)
+            rows.append((np.array(obs, dtype=np.float64), a.astype(np.float64), yaw))
         obs, *_ = env.step(a)
     o, a, y = (np.concatenate(x) for x in zip(*rows, strict=True))
     return env.core, o, a, y
 
 
 def kernel_cost(task: str, kind: str, rounds: int, eps_values) -> list[str]:
-    core, o, a, y = _states(task, kind)
+    core, o, a, y = recorded_states(task, kind)
     variants = {}
     for eps in list(eps_values) + [0.0]:
         mv = core.model.copy()
@@ -82,7 +87,7 @@ def kernel_cost(task: str, kind: str, rounds: int, eps_values) -> list[str]:
 
 
 def margin_change(task: str, k: int = 8) -> str:
-    core, o, _, y = _states(task, "uniform")
+    core, o, _, y = recorded_states(task, "uniform")
     on = core.model
     off = on.copy()
     off[M["settle_eps"]] = 0.0

@@ -30,6 +30,18 @@ def _dummy(n: int, kw: dict, shield: bool, penalty: float) -> DummyVecEnv:
     return DummyVecEnv([make for _ in range(n)])
 
 
+def _step_both(ref, new, rng, t: int):
+    """Step both vec envs with the same random actions (full pushes most of the time, so
+    random-walk episodes end by termination too); assert the same observations, rewards
+    and dones; return (dones, ref infos, new infos)."""
+    a = np.clip(rng.normal(0.0, 1.5, size=(ref.num_envs, 4)), -1, 1).astype(np.float32)
+    (o1, r1, d1, i1), (o2, r2, d2, i2) = ref.step(a), new.step(a)
+    _assert_same(o1, o2, f"obs at step {t}")
+    _assert_same(r1, r2, f"rewards at step {t}")
+    _assert_same(d1, d2, f"dones at step {t}")
+    return d1, i1, i2
+
+
 def _assert_same(x, y, where: str) -> None:
     if isinstance(x, dict):
         assert isinstance(y, dict), where
@@ -62,12 +74,7 @@ def test_native_vec_env_equals_dummy_vec_env_of_monitored_envs(task, shield, pen
     rng = np.random.default_rng(0)
     ends = truncs = terms = 0
     for t in range(steps):
-        # Full pushes most of the time, so random-walk episodes end by termination too.
-        a = np.clip(rng.normal(0.0, 1.5, size=(n, 4)), -1, 1).astype(np.float32)
-        (o1, r1, d1, i1), (o2, r2, d2, i2) = ref.step(a), new.step(a)
-        _assert_same(o1, o2, f"obs at step {t}")
-        _assert_same(r1, r2, f"rewards at step {t}")
-        _assert_same(d1, d2, f"dones at step {t}")
+        d1, i1, i2 = _step_both(ref, new, rng, t)
         for j in range(n):
             _assert_same(i1[j], i2[j], f"info {j} at step {t}")
             if d1[j]:
@@ -92,11 +99,7 @@ def test_info_keys_keeps_those_keys_of_the_full_infos_and_sb3s_own():
     rng = np.random.default_rng(1)
     ends = 0
     for t in range(40):
-        a = np.clip(rng.normal(0.0, 1.5, size=(n, 4)), -1, 1).astype(np.float32)
-        (o1, r1, d1, i1), (o2, r2, d2, i2) = full.step(a), kept.step(a)
-        _assert_same(o1, o2, f"obs at step {t}")
-        _assert_same(r1, r2, f"rewards at step {t}")
-        _assert_same(d1, d2, f"dones at step {t}")
+        d1, i1, i2 = _step_both(full, kept, rng, t)
         for j in range(n):
             own = ["episode", "TimeLimit.truncated", "terminal_observation"] if d1[j] else ["TimeLimit.truncated"]
             # the kept keys (info_keywords' episode_cost included), in the env's order, then SB3's
