@@ -96,3 +96,43 @@ def test_training_infos_keep_what_the_learner_reads():
     venv.reset()
     _, _, _, infos = venv.step(np.zeros((2, 4), np.float32))
     assert list(infos[0]) == ["cost", "episode_cost", "shield_intervened", "shield_action", "TimeLimit.truncated"]
+
+
+# ---- the shield penalty's ramp (a curriculum) ----------------------------------------------
+def test_penalty_ramp_values_and_config():
+    from tunnelflight.train.envs import ramped_penalty
+
+    assert [ramped_penalty(200.0, 500, s) for s in (0, 250, 500, 900)] == [0.0, 100.0, 200.0, 200.0]
+    assert ramped_penalty(200.0, 0, 0) == 200.0
+    ok = TrainConfig(task="proximity", shield="train", shield_penalty=5.0, shield_penalty_ramp=0.5)
+    assert ok.shield_penalty_ramp == 0.5
+    with pytest.raises(ValueError, match=r"shield_penalty_ramp must be a number in \[0, 1\]"):
+        ok.replace(shield_penalty_ramp=1.5)
+    with pytest.raises(ValueError, match="shield_penalty_ramp needs a shield_penalty > 0"):
+        TrainConfig(task="proximity", shield="train", shield_penalty_ramp=0.5)
+
+
+@pytest.mark.parametrize("vec_env", ["native", "dummy"])
+def test_penalty_ramp_sets_every_training_shield_before_each_rollout(tmp_path, vec_env):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from tunnelflight.train.__main__ import main
+    from tunnelflight.train.envs import shield_wrappers
+
+    run = tmp_path / "ramp"
+    args = ["--task", "proximity", "--shield", "train", "--shield-penalty", "5", "--shield-penalty-mode", "scale",
+            "--shield-penalty-ramp", "0.5", "--tracking-shaping", "1", "--vec-env", vec_env, "--n-envs", "2",
+            "--n-steps", "128", "--batch-size", "256", "--n-epochs", "1", "--total-timesteps", "1024",
+            "--eval-freq", "1024", "--checkpoint-freq", "1024", "--n-eval-episodes", "1", "--progress-bar",
+            "false", "--run-dir", str(run)]
+    assert main(args) == 0
+    seen = {}
+    for ev in (run / "tb").rglob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(ev))
+        acc.Reload()
+        seen.update({e.step: e.value for e in acc.Scalars("train/shield_penalty")})
+    # rollouts of 256 steps start at 0, 256, 512, 768; the ramp ends at 512 (logged at each rollout's end)
+    assert seen == {256: 0.0, 512: 2.5, 768: 5.0, 1024: 5.0}
+    cfg = TrainConfig(task="proximity", shield="train", shield_penalty=5.0, n_envs=2, n_steps=8, batch_size=16,
+                      vec_env=vec_env, tracking_shaping=1.0)
+    assert len(shield_wrappers(make_vec_env(cfg, training=True))) == (1 if vec_env == "native" else 2)

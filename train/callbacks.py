@@ -1,4 +1,5 @@
-"""Callbacks: periodic checkpoints, periodic evaluations, episode-cost logging."""
+"""Callbacks: periodic checkpoints, periodic evaluations, episode-cost logging, the shield
+penalty's ramp."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from tunnelflight.train import run_dir as rd
+from tunnelflight.train.envs import ramped_penalty, shield_wrappers
 from tunnelflight.train.evaluate import run_episodes, summarise
 from tunnelflight.train.policy import TrainedPolicy
 
@@ -132,3 +134,25 @@ class RolloutLogCallback(BaseCallback):
             self.logger.record("rollout/ep_cost_mean", row["ep_cost_mean"])
         self.history.append(row)
         rd.atomic_write_json(self.run_dir / rd.ROLLOUTS, self.history)
+
+
+class PenaltyRampCallback(BaseCallback):
+    """Before each rollout, set the training shield's penalty to ``ramped_penalty`` at the
+    present step (so a resumed run continues the ramp where it was) and log it as
+    ``train/shield_penalty``."""
+
+    def __init__(self, penalty: float, ramp_steps: int):
+        super().__init__()
+        self.penalty, self.ramp_steps = float(penalty), int(ramp_steps)
+
+    def _on_rollout_start(self) -> None:
+        shields = shield_wrappers(self.training_env)
+        if not shields:
+            raise RuntimeError("the shield penalty's ramp found no shield in the training env")
+        p = ramped_penalty(self.penalty, self.ramp_steps, self.num_timesteps)
+        for shield in shields:
+            shield.penalty = p
+        self.logger.record("train/shield_penalty", p)
+
+    def _on_step(self) -> bool:
+        return True

@@ -36,6 +36,8 @@ class TrainConfig:
     """reward penalty per unit of shield correction (action-space norm), >= 0; only with --shield train"""
     shield_penalty_mode: str = "subtract"
     """how --shield-penalty p applies to a step's reward r with correction c: subtract (r - p c) or scale (r max(0, 1 - p c): a non-negative reward stays non-negative, so ending an episode early never pays)"""
+    shield_penalty_ramp: float = 0.0
+    """fraction of --total-timesteps over which the shield penalty rises linearly from 0 to --shield-penalty (a curriculum: tracking is learned before the penalty bites), in [0, 1]; 0: the whole penalty from the first step"""
     tracking_shaping: float = 0.0
     """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k times the distance to the reference (m), potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
     tracking_shaping_axes: str = "xyz"
@@ -142,6 +144,11 @@ class TrainConfig:
             raise ValueError("shield_penalty only applies with shield='train'")
         if self.shield_penalty_mode != "subtract" and not self.shield_penalty:
             raise ValueError(f"shield_penalty_mode {self.shield_penalty_mode!r} needs a shield_penalty > 0")
+        r = self.shield_penalty_ramp
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 1.0:
+            raise ValueError(f"shield_penalty_ramp must be a number in [0, 1], got {self.shield_penalty_ramp!r}")
+        if self.shield_penalty_ramp and not self.shield_penalty:
+            raise ValueError("shield_penalty_ramp needs a shield_penalty > 0")
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"env_kwargs must be a dict, got {self.env_kwargs!r}")
         if self.env_id == TUNNEL_ENV_ID:  # each said once: a second copy could disagree

@@ -113,6 +113,31 @@ def train_info_keys(cfg: TrainConfig) -> tuple[str, ...]:
     return tuple(keys)
 
 
+def shield_wrappers(venv) -> list:
+    """Every CBF shield wrapper (``CBFShield`` or ``CBFShieldVector``) under an SB3 VecEnv, its
+    wrappers and sub-envs included."""
+    from tunnel_env.shield import CBFShield, CBFShieldVector
+
+    found, stack, seen = [], [venv], set()
+    while stack:
+        obj = stack.pop()
+        if obj is None or id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, (CBFShield, CBFShieldVector)):
+            found.append(obj)
+        own = getattr(obj, "__dict__", {})  # not __getattr__'s forwarding to the wrapped env
+        stack.extend(own.get(name) for name in ("venv", "env"))
+        stack.extend(own.get("envs") or ())
+    return found
+
+
+def ramped_penalty(penalty: float, ramp_steps: int, num_timesteps: int) -> float:
+    """The shield penalty after ``num_timesteps`` env steps when it rises linearly from 0 to
+    ``penalty`` over the first ``ramp_steps`` (``TrainConfig.shield_penalty_ramp``)."""
+    return penalty if ramp_steps <= 0 else penalty * min(1.0, num_timesteps / ramp_steps)
+
+
 def make_dummy_vec_env(cfg: TrainConfig, training: bool, n: int, base: int):
     """FreshInfoDummyVecEnv of ``n`` single envs (``make_env``) seeded ``base + i``."""
     fns: list[Callable[[], gym.Env]] = [

@@ -10,7 +10,12 @@ import time
 from pathlib import Path
 
 from tunnelflight.train import run_dir as rd
-from tunnelflight.train.callbacks import CheckpointCallback, EvalCallback, RolloutLogCallback
+from tunnelflight.train.callbacks import (
+    CheckpointCallback,
+    EvalCallback,
+    PenaltyRampCallback,
+    RolloutLogCallback,
+)
 from tunnelflight.train.config import TrainConfig
 from tunnelflight.train.envs import EVAL_SEED_OFFSET, make_env, make_vec_env
 
@@ -95,6 +100,8 @@ def train(cfg: TrainConfig, run_dir: Path, checkpoint: Path | None = None) -> di
         lambda: make_env(cfg, training=False, monitor=False), cfg, history=evals,
     )
     callbacks = [RolloutLogCallback(run_dir, rolls), evaluator, ckpt]
+    if cfg.shield_penalty_ramp:
+        callbacks.append(PenaltyRampCallback(cfg.shield_penalty, round(cfg.shield_penalty_ramp * cfg.total_timesteps)))
     remaining = cfg.total_timesteps - start_step
     if remaining > 0:
         try:
