@@ -48,6 +48,11 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
      False),  # Case III, runs/v6
     ("ppo_shield (sampled, scaled penalty 400, along-tunnel + yaw shaping 1)", "shield_scale400_shapexyaw1",
      False),  # Case III, runs/v6
+    ("ppo_shield (sampled, scaled penalty 300, along-tunnel + yaw shaping 1)", "shield_scale300_shapexyaw1",
+     False),  # Case III, runs/v7
+    ("ppo_shield (sampled, scaled penalty 5 ramped over half the steps)", "shield_scale5_ramp05", False),  # I, v7
+    ("ppo_shield (sampled, scaled penalty 200 ramped over half the steps, along-tunnel + yaw shaping 1)",
+     "shield_scale200_shapexyaw1_ramp05", False),  # Case III, runs/v7
 )
 TASKS = {"bounding": "case1", "proximity": "case3"}
 CASE_NAMES = {"case1": "Case I", "case3": "Case III"}
