@@ -51,6 +51,7 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
     ("ppo_shield (sampled, scaled penalty 300, along-tunnel + yaw shaping 1)", "shield_scale300_shapexyaw1",
      False),  # Case III, runs/v7
     ("ppo_shield (sampled, scaled penalty 5 ramped over half the steps)", "shield_scale5_ramp05", False),  # I, v7
+    ("ppo_shield (sampled, scaled penalty 20 ramped over half the steps)", "shield_scale20_ramp05", False),  # I, v7
     ("ppo_shield (sampled, scaled penalty 200 ramped over half the steps, along-tunnel + yaw shaping 1)",
      "shield_scale200_shapexyaw1_ramp05", False),  # Case III, runs/v7
 )
