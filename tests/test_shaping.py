@@ -133,6 +133,14 @@ def test_penalty_ramp_sets_every_training_shield_before_each_rollout(tmp_path, v
         seen.update({e.step: e.value for e in acc.Scalars("train/shield_penalty")})
     # rollouts of 256 steps start at 0, 256, 512, 768; the ramp ends at 512 (logged at each rollout's end)
     assert seen == {256: 0.0, 512: 2.5, 768: 5.0, 1024: 5.0}
+    from tunnelflight.train import load_policy
+
+    policy = load_policy(run)
+    for shield in (None, True, False):  # the evaluation env drops the ramp with the penalty
+        env = policy.make_env(shield=shield)
+        obs, _ = env.reset(seed=1)
+        assert env.action_space.contains(policy.predict(obs)[0])
+        env.close()
     cfg = TrainConfig(task="proximity", shield="train", shield_penalty=5.0, n_envs=2, n_steps=8, batch_size=16,
                       vec_env=vec_env, tracking_shaping=1.0)
     assert len(shield_wrappers(make_vec_env(cfg, training=True))) == (1 if vec_env == "native" else 2)

@@ -69,7 +69,8 @@ class TrainedPolicy:
         if shield is not None and cfg.is_tunnel:
             # learning-only fields go too: they only apply with shield='train'
             cfg = cfg.replace(shield="deploy" if shield else "none", shield_penalty=0.0,
-                              shield_penalty_mode="subtract", shield_learn="sampled", lag_cost="env")
+                              shield_penalty_ramp=0.0, shield_penalty_mode="subtract",
+                              shield_learn="sampled", lag_cost="env")
         return make_env(cfg, training=False, monitor=False, **overrides)
 
 
