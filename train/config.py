@@ -21,6 +21,7 @@ SHIELD_PENALTY_MODES = ("subtract", "scale")
 CRASH_COSTS = ("none", "remaining")
 LAG_COSTS = ("env", "shield")
 SHAPING_AXES = ("xyz", "x", "x_yaw")
+YAW_COMMANDS = ("policy", "zero")
 TUNNEL_ENV_ID = "TunnelFlight-v1"
 
 
@@ -42,6 +43,8 @@ class TrainConfig:
     """training reward shaping k (reward per m of tracking error), >= 0: adds gamma Phi(s') - Phi(s) with Phi = -k times the distance to the reference (m), potential-based, so the optimal policy is unchanged (train.shaping); 0: off; TunnelFlight only"""
     tracking_shaping_axes: str = "xyz"
     """the tracking error's axes for --tracking-shaping: xyz, x (along the tunnel only) or x_yaw (along the tunnel, plus the yaw angle's magnitude in rad)"""
+    yaw_command: str = "policy"
+    """the yaw command the env receives: policy (the policy's 4th output) or zero (always 0, the heading held as the MPC baselines hold it; the 4th output is ignored while learning and by TrainedPolicy.predict); TunnelFlight only"""
     shield_learn: str = "sampled"
     """with --shield train, the action PPO learns from: sampled (its own Gaussian sample, as without a shield) or applied (the shield's action where it changed it, with its log-probability; train.applied_action, far-tail rows keep the sample; docs/training.md)"""
     algo: str = "ppo"
@@ -114,6 +117,7 @@ class TrainConfig:
         _choice("shield_learn", self.shield_learn, SHIELD_LEARN)
         _choice("shield_penalty_mode", self.shield_penalty_mode, SHIELD_PENALTY_MODES)
         _choice("tracking_shaping_axes", self.tracking_shaping_axes, SHAPING_AXES)
+        _choice("yaw_command", self.yaw_command, YAW_COMMANDS)
         if self.shield_learn == "applied" and self.shield != "train":
             raise ValueError(f"shield_learn 'applied' needs shield='train' (the shield in the "
                              f"training env), got shield={self.shield!r}")
@@ -140,6 +144,8 @@ class TrainConfig:
             _choice("task", self.task, TASKS)
         elif self.shield != "none":
             raise ValueError(f"shield must be 'none' for env_id {self.env_id!r} (the shield needs TunnelFlight)")
+        elif self.yaw_command != "policy":
+            raise ValueError(f"yaw_command must be 'policy' for env_id {self.env_id!r} (it is TunnelFlight's 4th action)")
         if self.shield_penalty and self.shield != "train":
             raise ValueError("shield_penalty only applies with shield='train'")
         if self.shield_penalty_mode != "subtract" and not self.shield_penalty:

@@ -98,6 +98,10 @@ def make_vec_env(cfg: TrainConfig, training: bool, n_envs: int | None = None, se
         from tunnelflight.train.shaping import TrackingShaping
 
         venv = TrackingShaping(venv, cfg.tracking_shaping, cfg.gamma, cfg.tracking_shaping_axes)
+    if cfg.yaw_command == "zero":
+        from tunnelflight.train.yaw import ZeroYawCommand
+
+        venv = ZeroYawCommand(venv)
     return venv
 
 

@@ -52,6 +52,10 @@ class TrainedPolicy:
             self.normalize_obs(obs), state=state, episode_start=episode_start,
             deterministic=deterministic,
         )
+        if self.config.yaw_command == "zero":
+            from tunnelflight.train.yaw import zero_yaw
+
+            action = zero_yaw(action)
         return action, state
 
     def reset(self) -> None:
