@@ -56,6 +56,8 @@ ROWS = (  # (label, sweep folder suffix, shield at deployment)
      "shield_scale200_shapexyaw1_ramp05", False),  # Case III, runs/v7
     ("ppo_shield (sampled, scaled penalty 200, along-tunnel + yaw shaping 1, yaw command 0)",
      "shield_scale200_shapexyaw1_yaw0", False),  # Case III, runs/v8
+    ("ppo_shield (sampled, scaled penalty 5 ramped over half the steps, yaw command 0)", "shield_scale5_ramp05_yaw0",
+     False),  # Case I, runs/v8
 )
 TASKS = {"bounding": "case1", "proximity": "case3"}
 CASE_NAMES = {"case1": "Case I", "case3": "Case III"}
