@@ -33,6 +33,7 @@ from numba import njit, prange
 
 from tunnel_env.inner_loop import sqrt_rate, tilt_scale
 from tunnel_env.safety.model import BRAKE_STEP_S, ROLLOUT_HORIZON_S, ROLLOUT_STEP_S, M
+from tunnel_env.safety.trig import sin_small, sinc_of_square, tan_small
 
 _M_DT, _M_G = M["dt_s"], M["gravity_mps2"]
 _M_AX, _M_AY, _M_AZ, _M_AYAW = M["act_x"], M["act_y"], M["act_z"], M["act_yaw"]
@@ -67,6 +68,7 @@ OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "cl
 # the wall for a second). Beyond this the state is outside the model (rad).
 YAW_TRACK_RAD = 0.3
 BRACKET = 1.0 / 64.0  # the closest certified point on the segment is found to this fraction of it
+_STEP_PAST = 0.999 * BRACKET
 # The speed governor (Cases II and III): command along the motion per m/s of speed left
 # (1/s), and how far ahead the present tilt's push is counted (s, about the attitude
 # loop's reversal time).
@@ -134,10 +136,7 @@ def _mix_accel(fz, mv):
 def _att_error(dx, dy):
     """Per-axis attitude error the angle loop sees for tilt errors (dx, dy) rad: the
     geometric error vee(R_d^T R - R^T R_d) / 2 has magnitude sin(angle), not the angle."""
-    a = math.sqrt(dx * dx + dy * dy)
-    if a < 1e-9:
-        return dx, dy
-    k = math.sin(a) / a
+    k = sinc_of_square(dx * dx + dy * dy)
     return dx * k, dy * k
 
 
@@ -170,7 +169,7 @@ def _att_step(t, w, al, goal, lim, h, km, mv):
     limit ``lim`` rad/s^2) -> motor lag on the angular acceleration (``km`` = 1 - exp(-h /
     motor lag), exact for a held input). Returns (t, w, al)."""
     e = t - goal
-    r = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(math.sin(e), mv[_M_KANG], mv[_M_AANG])))
+    r = min(mv[_M_RLIM], max(-mv[_M_RLIM], sqrt_rate(sin_small(e), mv[_M_KANG], mv[_M_AANG])))
     c = min(lim, max(-lim, mv[_M_KRATE] * (r - w)))
     al += (c - al) * km
     w += al * h
@@ -217,8 +216,8 @@ def _candidate(px, vx, tx, wx, py, vy, ty, wy, ux, uy, fz, cpsi, spsi, ax_al, ay
     for _ in range(n_c):
         tx, wx, ax_al, ty, wy, ay_al = _tilt_pair_step(tx, wx, ax_al, ty, wy, ay_al, tx - gx, ty - gy, lim,
                                                        cpsi, spsi, h, km, mv)
-        vx += fz * math.tan(tx) * h
-        vy += fz * math.tan(ty) * h
+        vx += fz * tan_small(tx) * h
+        vy += fz * tan_small(ty) * h
         px += vx * h
         py += vy * h
         hi_x, lo_x = max(hi_x, px), min(lo_x, px)
@@ -234,7 +233,7 @@ def _side_step(p, v, t, w, al, ext, side, goal, tau, fz_lo, fz_hi, lim, h, km, d
     its tilt toward ``goal``; ``tau``: the time at the step's end. Returns the new
     (p, v, t, w, al, ext), vq and whether it only recedes from here."""
     t, w, al = _att_step(t, w, al, goal, lim, h, km, mv)
-    tan_t = math.tan(t)
+    tan_t = tan_small(t)
     # the vertical command is the agent's: the worst collective at each instant
     v += (fz_hi if side * t > 0.0 else fz_lo) * tan_t * h
     p += v * h
@@ -298,10 +297,11 @@ def _wall_settled(p, v, t, w, al, tx, wx, alx, ext, side, goal, tau, fz_lo, lim,
     xe, xw, xa = side * (t - goal), side * w, side * al
     eb, cb = _settle_bounds(xe, xw, xa, mv)
     ebx, cbx = _settle_bounds(tx, wx, alx, mv)
+    if not (a_net > 0.0 and mv[_M_SEPS] > 0.0 and eb <= mv[_M_SEPS] and ebx <= mv[_M_SEPS] and eb < abs(goal)):
+        return -np.inf  # (most steps: tested before the torque bound's square root)
     k = mv[_M_KRATE] * mv[_M_KANG] * (eb * eb + ebx * ebx) / 6.0  # |e (1 - sin(a) / a)| <= |e| a^2 / 6
     c = math.sqrt((cb + k * eb) ** 2 + (cbx + k * ebx) ** 2)
-    if not (a_net > 0.0 and mv[_M_SEPS] > 0.0 and eb <= mv[_M_SEPS] and ebx <= mv[_M_SEPS] and eb < abs(goal)
-            and math.sqrt(2.0) * c <= lim and c <= mv[_M_TACC]):
+    if not (math.sqrt(2.0) * c <= lim and c <= mv[_M_TACC]):
         return -np.inf
     return _tail_extent(p, v, ext, side, tau, d, h, fz_lo, sec2, a_net, _settle_sum(xe, xw, xa, mv))
 
@@ -430,7 +430,7 @@ def _wall_step(p, v, t, w, al, tx, wx, alx, ext, side, goal, tau, fz_lo, fz_hi, 
     ``tau``: the time at the step's end, counted from the start of the candidate period.
     Returns the new (p, v, t, w, al, tx, wx, alx, ext), vq and whether it only recedes from here."""
     tx, wx, alx, t, w, al = _tilt_pair_step(tx, wx, alx, t, w, al, tx, t - goal, lim, cpsi, spsi, h, km, mv)
-    tan_t = math.tan(t)
+    tan_t = tan_small(t)
     # the vertical command is the agent's: the worst collective at each instant
     v += (fz_hi if side * t > 0.0 else fz_lo) * tan_t * h
     p += v * h
@@ -611,6 +611,12 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
             while b - a > BRACKET:
                 x = b - fb * (b - a) / (fb - fa)
                 x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep shrinking
+                # An estimate within a bracket of one end is moved to a bracket from it: the
+                # margin is close to linear, so that probe most often closes the bracket.
+                if b - x < BRACKET:
+                    x = max(b - _STEP_PAST, 0.5 * (a + b))
+                elif x - a < BRACKET:
+                    x = min(a + _STEP_PAST, 0.5 * (a + b))
                 qx, qy, qz = (1 - x) * ux + x * bx, (1 - x) * uy + x * by, (1 - x) * uz + x * bz
                 mx = _stage_margin(stage, qx, qy, qz, need, st, mv, cs, buf)
                 fx = mx - need
