@@ -68,7 +68,6 @@ OBS_FIELDS = ("pos_m", "vel_mps", "euler_rad", "omega_radps", "last_action", "cl
 # the wall for a second). Beyond this the state is outside the model (rad).
 YAW_TRACK_RAD = 0.3
 BRACKET = 1.0 / 64.0  # the closest certified point on the segment is found to this fraction of it
-_STEP_PAST = 0.999 * BRACKET
 # The speed governor (Cases II and III): command along the motion per m/s of speed left
 # (1/s), and how far ahead the present tilt's push is counted (s, about the attitude
 # loop's reversal time).
@@ -611,12 +610,6 @@ def _toward_backup(stage, ux, uy, uz, bx, by, bz, m_agent, m_backup, need0, st, 
             while b - a > BRACKET:
                 x = b - fb * (b - a) / (fb - fa)
                 x = min(max(x, a + 0.05 * (b - a)), b - 0.05 * (b - a))  # keep shrinking
-                # An estimate within a bracket of one end is moved to a bracket from it: the
-                # margin is close to linear, so that probe most often closes the bracket.
-                if b - x < BRACKET:
-                    x = max(b - _STEP_PAST, 0.5 * (a + b))
-                elif x - a < BRACKET:
-                    x = min(a + _STEP_PAST, 0.5 * (a + b))
                 qx, qy, qz = (1 - x) * ux + x * bx, (1 - x) * uy + x * by, (1 - x) * uz + x * bz
                 mx = _stage_margin(stage, qx, qy, qz, need, st, mv, cs, buf)
                 fx = mx - need
