@@ -107,8 +107,14 @@ def test_info_keys_keeps_those_keys_of_the_full_infos_and_sb3s_own():
             _assert_same({k: i1[j][k] for k in i2[j]}, i2[j], f"info {j} at step {t}")
         ends += int(d1.sum())
     assert ends >= 3
+    # the env itself built only the kept keys of its own (the shield adds its four)
+    assert [f[0] for f in kept.venv.unwrapped._info_fields] == ["cost", "episode_cost"]
     with pytest.raises(ValueError, match="info_keys"):
         make_native_sb3_vec_env(1, kw, info_keys="cost")
+    with pytest.raises(ValueError, match=r"\['costs'\] are not keys"):
+        make_native_sb3_vec_env(1, kw, info_keys=("costs",))
+    with pytest.raises(ValueError, match="shield_action"):  # a shield key without the shield
+        make_native_sb3_vec_env(1, kw, info_keys=("shield_action",))
 
 
 def test_ppo_learns_the_same_on_both_vec_envs():

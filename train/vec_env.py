@@ -39,6 +39,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from tunnel_env import dynamics as dyn
+from tunnel_env.info import INFO_KEYS, info_fields
 from tunnel_env.vector_env import TunnelFlightVectorEnv
 
 TUNNEL_ENV_ID = "TunnelFlight-v1"
@@ -56,8 +57,11 @@ class SameStepTunnelFlightVectorEnv(TunnelFlightVectorEnv):
 
     metadata = {**TunnelFlightVectorEnv.metadata, "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, info_keys: Sequence[str] | None = None, **kwargs: Any) -> None:
+        """:param info_keys: the env's info keys to build each step (None: all; the SB3
+        adapter keeps only its ``info_keys``, so building the others would be wasted)."""
         super().__init__(*args, **kwargs)
+        self._info_fields = info_fields(info_keys)
         self.last_reset_rows = np.zeros(0, dtype=np.int64)
         self.last_reset_buf: np.ndarray | None = None  # info rows of the rows reset last step
 
@@ -358,8 +362,18 @@ def make_native_sb3_vec_env(n_envs: int, env_kwargs: dict, seed: int | None = No
 
     kw = dict(env_kwargs)
     max_steps = kw.pop("max_episode_steps", gym.spec(TUNNEL_ENV_ID).max_episode_steps)
+    env_keys = None
+    if info_keys is not None and not isinstance(info_keys, str):
+        from tunnel_env.safety.wrappers import INFO_KEYS as SHIELD_KEYS
+
+        unknown = sorted(set(info_keys) - set(INFO_KEYS) - (set(SHIELD_KEYS) if shield else set()))
+        if unknown:
+            raise ValueError(f"info_keys {unknown} are not keys of this env's info; allowed: "
+                             f"{list(INFO_KEYS) + (list(SHIELD_KEYS) if shield else [])}")
+        # the env builds only the keys the adapter keeps
+        env_keys = [k for k in (*info_keys, *info_keywords) if k in INFO_KEYS]
     env: gym.vector.VectorEnv = SameStepTunnelFlightVectorEnv(
-        num_envs=n_envs, max_episode_steps=max_steps, **kw)
+        num_envs=n_envs, max_episode_steps=max_steps, info_keys=env_keys, **kw)
     if shield:
         from tunnel_env.shield import CBFShieldVector
 

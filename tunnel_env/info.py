@@ -128,15 +128,30 @@ build_info.__doc__ = """One env's info from its info row: NumPy scalars (``float
 del _namespace
 
 
-def build_infos(rows: np.ndarray) -> dict[str, Any]:
+def info_fields(keys=None) -> tuple:
+    """The rows of the info table that ``build_infos`` turns into keys: all (None) or those
+    of ``keys`` (in the table's order).
+
+    :raises ValueError: a key that is not an info key (named, with the allowed ones).
+    """
+    if keys is None:
+        return _FIELDS
+    unknown = sorted(set(keys) - set(INFO_KEYS))
+    if unknown:
+        raise ValueError(f"unknown info keys {unknown}; allowed: {list(INFO_KEYS)}")
+    return tuple(f for f in _FIELDS if f[0] in set(keys))
+
+
+def build_infos(rows: np.ndarray, fields: tuple = _FIELDS) -> dict[str, Any]:
     """Info arrays over N envs from their info rows (no ``_key`` masks): the value of
     each key is ``build_info``'s for each row, stacked (same dtype, a leading N axis).
 
     :param rows: ``(N, INFO_SIZE)`` info rows; the result holds views into them.
+    :param fields: ``info_fields(keys)``: only those keys (default: every key).
     """
     collided = rows[:, I_COLLISION] != 0.0
     info: dict[str, Any] = {}
-    for k, kind, w in _FIELDS:
+    for k, kind, w in fields:
         col = rows[:, w]
         if kind == "b":
             info[k] = col != 0.0

@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 from tunnel_env import dynamics as dyn
 from tunnel_env.config import TunnelFlightConfig
 from tunnel_env.env import draw_episode, fix_task, observation_bound
-from tunnel_env.info import I_REWARD, I_TERM, INFO_SIZE, build_infos
+from tunnel_env.info import I_REWARD, I_TERM, INFO_SIZE, build_infos, info_fields
 from tunnel_env.layout import ObsLayout
 from tunnel_env.params import pack_params
 from tunnel_env.scenarios import REF_SIZE
@@ -49,6 +49,7 @@ class TunnelFlightVectorEnv(VectorEnv):
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
     fixed_task: str | None = None  # set by the per-task ids' subclasses below
     env_id = "TunnelFlight-v1"
+    _info_fields = info_fields()  # every info key (a subclass may build fewer)
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = 1000,
                  render_mode: str | None = None, **kwargs: Any) -> None:
@@ -166,7 +167,7 @@ class TunnelFlightVectorEnv(VectorEnv):
 
     def _make_infos(self, buf: np.ndarray) -> dict[str, Any]:
         """Vector-convention info (arrays over envs, all masks True) from the info rows."""
-        infos = build_infos(buf)
+        infos = build_infos(buf, self._info_fields)
         m = self._all_true
         for k in list(infos):
             infos["_" + k] = m
