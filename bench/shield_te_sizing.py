@@ -25,8 +25,8 @@ import statistics
 import numpy as np
 
 import tunnel_env.safety.wrappers as wrappers
-from eval.api import evaluate
 from tunnel_env.safety.model import MODEL_FIELDS
+from tunnelflight.eval.api import evaluate
 
 _F = {name: i for i, name in enumerate(MODEL_FIELDS)}
 _BUILD = wrappers.build_model
