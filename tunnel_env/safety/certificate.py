@@ -840,6 +840,18 @@ def filter_batch(obs, actions, yaw_ref, oi, mv, out_action, out_intervened, out_
             obs[i], actions[i], yaw_ref[i, 0], yaw_ref[i, 1], oi, mv, out_action[i], st, buf, cs, a0)
 
 
+@njit(cache=True)
+def advance_yaw_ref_batch(yaw_ref, applied, accel, rate_max, dt, out):
+    """out <- the yaw references (n, 2) after one control period of the applied actions
+    (n, 4): the yaw-rate reference integrates the yaw command times ``accel`` (rad/s^2),
+    clipped at +-``rate_max``, and the yaw reference the rate (trapezoid over ``dt`` s).
+    No fast-math: each operation as NumPy would round it."""
+    for i in range(yaw_ref.shape[0]):
+        rate = min(max(yaw_ref[i, 0] + float(applied[i, 3]) * accel * dt, -rate_max), rate_max)
+        out[i, 1] = yaw_ref[i, 1] + 0.5 * (yaw_ref[i, 0] + rate) * dt
+        out[i, 0] = rate
+
+
 _BLOCK = 16  # rows per parallel work item
 
 

@@ -16,7 +16,12 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from tunnel_env.safety.certificate import filter_batch, filter_batch_parallel, obs_index
+from tunnel_env.safety.certificate import (
+    advance_yaw_ref_batch,
+    filter_batch,
+    filter_batch_parallel,
+    obs_index,
+)
 from tunnel_env.safety.model import (
     ShieldParams,
     build_model,
@@ -95,12 +100,9 @@ class ShieldFilter:
         loop integrates the yaw-acceleration command into the yaw-rate reference, clipped at
         yaw_rate_limit, and that into the yaw reference)."""
         c = self.config
-        T = c.control_dt_s
-        acc = applied[:, 3].astype(np.float64) * c.yaw_accel_limit_radps2
-        rate = np.clip(yaw_ref[:, 0] + acc * T, -c.yaw_rate_limit_radps, c.yaw_rate_limit_radps)
         out = np.empty_like(yaw_ref)
-        out[:, 0] = rate
-        out[:, 1] = yaw_ref[:, 1] + 0.5 * (yaw_ref[:, 0] + rate) * T
+        advance_yaw_ref_batch(yaw_ref, applied, c.yaw_accel_limit_radps2, c.yaw_rate_limit_radps,
+                              c.control_dt_s, out)
         return out
 
 
