@@ -150,6 +150,33 @@ def test_vector_shield_equals_single_shields(task):
         assert not (term.any() or trunc.any())
 
 
+def test_tracked_yaw_references_are_the_inner_loops():
+    """The wrappers' yaw references (the inner loop's yaw-rate and yaw references, which the
+    observation does not carry) follow the simulator's own after every step, single and
+    batched: the rate exactly, the angle within the trapezoid's error against the
+    simulator's substeps (at most 5e-4 rad measured, under full yaw commands)."""
+    from tunnel_env.state import S_YAWANG, S_YAWREF
+
+    rng = np.random.default_rng(3)
+    env = _shielded("proximity", wind=False)
+    env.reset(seed=0)
+    venv = CBFShieldVector(gym.make_vec("TunnelFlight-v1", num_envs=3, vectorization_mode="vector_entry_point",
+                                        task="proximity", wind=False))
+    venv.reset(seed=0)
+    for _ in range(120):
+        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        s = env.unwrapped.state_vector
+        assert env._yaw_ref[0, 0] == pytest.approx(s[S_YAWREF], abs=1e-12)
+        assert env._yaw_ref[0, 1] == pytest.approx(s[S_YAWANG], abs=1e-3)
+        if term or trunc:
+            env.reset()
+        _, _, term, trunc, _ = venv.step(rng.uniform(-1, 1, (3, 4)).astype(np.float32))
+        states = venv.unwrapped.state_vectors
+        live = ~(term | trunc)
+        np.testing.assert_allclose(venv._yaw_ref[live, 0], states[live, S_YAWREF], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(venv._yaw_ref[live, 1], states[live, S_YAWANG], rtol=0, atol=1e-3)
+
+
 def test_yaw_rate_is_held_within_its_bound():
     """Full yaw commands for 3 s: the yaw-rate reference never passes yaw_rate_max_radps."""
     env = _shielded("proximity", wind=False)
