@@ -187,7 +187,7 @@ class TunnelFlightSB3VecEnv(VecEnv):
     :param info_keys: None (every key the env and shield return, as DummyVecEnv has them), or
         the env's info keys each sub-env's dict keeps (with ``info_keywords`` and SB3's own:
         ``TimeLimit.truncated``, ``episode``, ``terminal_observation``). Training keeps what its
-        learner reads (``train.envs.train_info_keys``): PPO behind the shield ran 1.03x
+        learner reads (``train.envs.train_info_keys``): PPO behind the shield ran 1.04-1.09x
         faster than with all 22 keys (``bench/train_throughput.py``).
     """
 
