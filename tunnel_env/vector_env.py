@@ -30,10 +30,11 @@ from tunnel_env.params import pack_params
 from tunnel_env.scenarios import REF_SIZE
 from tunnel_env.state import STATE_SIZE, check_state
 
-# Below this many envs the serial kernel is used: thread wake-up and barrier costs
-# (hundreds of microseconds when the cores are shared) exceed the work (measured with
-# bench/env_step.py: 1 env took ~875 us CPU per step on the parallel kernel).
-PARALLEL_MIN_ENVS = 256
+# Below this many envs the serial kernel is used: thread wake-up and barrier costs exceed
+# the work (bench/env_step.py: 1 env took ~875 us CPU per step on the parallel kernel).
+# From 32 envs the parallel kernel was not slower alone and 8-20 % faster behind the
+# shield, whose kernel wakes the threads first (bench/vector_parallel_threshold.py, 2 cores).
+PARALLEL_MIN_ENVS = 32
 
 
 class TunnelFlightVectorEnv(VectorEnv):
