@@ -29,7 +29,8 @@ def _reference(kind, xs):
 def test_within_one_ulp_on_the_polynomial_range_and_libm_beyond(kind, x_max):
     inside = np.linspace(-x_max, x_max, 200_001)
     outside = np.concatenate([np.linspace(x_max, 1.4, 1001)[1:], -np.linspace(x_max, 1.4, 1001)[1:]])
-    for xs, ulps in ((inside, 1.0), (outside, 1.0)):
+    ulps = 2.0 if kind == 2 else 1.0  # sin(x) / x: the polynomial against libm's quotient, two roundings
+    for xs in (inside, outside):
         got = np.empty_like(xs)
         _apply(kind, xs, got)
         ref = _reference(kind, xs)

@@ -6,9 +6,10 @@ step of every backup, and libm's are most of a step's cost. Tilts stay within th
 limit (0.31 rad at the default config) and their errors within twice it, so an odd
 polynomial suffices there: x + x z P(z), z = x^2, with P the Chebyshev interpolant of
 (f(x) - x) / x^3 on z in [0, X^2] (10 nodes for tan, X = 0.5; 6 for sin, X = 0.8; sin(x) / x is then 1 + z P(z)),
-computed at 40 digits and rounded to double. Over |x| <= X both are within one unit in
-the last place of the correctly rounded value (tests/test_trig.py checks them against
-libm on a dense grid); outside, libm is called.
+computed at 40 digits and rounded to double. Over |x| <= X tan and sin are within one
+unit in the last place of the correctly rounded value and sin(x) / x within two of
+libm's quotient (tests/test_trig.py checks them against libm on a dense grid); outside,
+libm is called.
 """
 
 from __future__ import annotations
